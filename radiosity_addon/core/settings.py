@@ -1,0 +1,59 @@
+"""Settings and result of a bake (no bpy)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class BakeSettings:
+    """What an artist can tune. Sizes are in scene units; 0 means "choose from the scene"."""
+
+    hemicube_resolution: int = 64  # top face R×R pixels, sides R×R/2; one ray per pixel
+    max_element_size: float = 0.0  # longest element edge; 0 = scene diagonal / 40
+    max_patch_size: float = 0.0  # shooter size; 0 = 4 × element size
+    min_element_size: float = 0.0  # adaptive subdivision stops here; 0 = element size / 8
+    adaptive_threshold: float = 0.15  # relative jump between neighbours that splits them
+    refinement_passes: int = 1  # solve → subdivide → re-solve rounds (0 = off)
+    element_budget: int = 200_000  # most elements the mesh may grow to
+    convergence: float = 1e-3  # stop when unshot power < this × emitted power
+    max_shots: int = 0  # 0 = no limit
+    time_limit: float = 0.0  # seconds, 0 = no limit
+    light_samples: int = 64  # shadow rays per output point and emitter group
+    gather_rays: int = 256  # final-gather rays per output point (indirect light)
+    crease_angle: float = 0.5236  # radians; sharper corners keep separate vertex values
+    overshoot: bool = False  # Southwell over-relaxation while shooting
+    seed: int = 0
+    threads: int = 0  # 0 = all cores
+
+
+@dataclass
+class BakeResult:
+    """Outgoing radiance (W·sr⁻¹·m⁻², linear RGB) where the caller stores it.
+
+    ``corner_radiance[t, k]`` is the value at corner k of input triangle t.
+    The element mesh (``element_*``) is the refined receiver mesh; ``element_source``
+    maps each element to its input triangle; ``element_vertex_radiance`` holds smooth
+    (Gouraud) values at ``element_vertices``.
+    """
+
+    corner_radiance: np.ndarray  # (T, 3, 3)
+    element_vertices: np.ndarray  # (N, 3)
+    element_triangles: np.ndarray  # (E, 3)
+    element_source: np.ndarray  # (E,)
+    element_vertex_radiance: np.ndarray  # (N, 3)
+    element_radiance: np.ndarray  # (E, 3)
+    stats: dict = field(default_factory=dict)
+
+
+@dataclass
+class Progress:
+    """What a progress callback sees after each slice of work."""
+
+    stage: str  # "meshing", "direct", "shooting", "refining", "gathering", "done"
+    shots: int
+    unshot_fraction: float  # unshot power / emitted power (1 at start, 0 converged)
+    elapsed: float  # seconds
+    fraction: float  # rough overall completion in [0, 1]
