@@ -1,0 +1,83 @@
+#!/usr/bin/env bash
+# Provision a real Blender 4.3.2 (Debian trixie) in a chroot, for tests that run the
+# real program. Idempotent: does nothing if DIR/usr/bin/blender exists and runs.
+#
+#   scripts/provision_blender.sh [DIR]
+#   DIR defaults to ${RADIOSITY_BLENDER_ROOT:-/var/cache/radiosity-bake/trixie}
+#
+# Needs root (debootstrap, chroot, mount). Takes a few minutes and ~1-2 GB the first time.
+set -euo pipefail
+
+DIR="${1:-${RADIOSITY_BLENDER_ROOT:-/var/cache/radiosity-bake/trixie}}"
+MIRROR="${RADIOSITY_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
+PACKAGES=(blender python3-numpy xvfb libgl1-mesa-dri xauth imagemagick)
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+
+log() { printf '[provision_blender] %s\n' "$*" >&2; }
+
+if [[ $(id -u) -ne 0 ]]; then
+    log "must run as root (debootstrap/chroot/mount)"; exit 1
+fi
+
+mkdir -p "$(dirname "$DIR")"
+# Serialise concurrent runs (several engineers / CI on the same machine).
+exec 9>"$DIR.lock"
+flock 9
+
+# Runs a command in the chroot with /proc, /sys, /dev mounted in a private mount
+# namespace (nothing stays mounted on the host). See scripts/blender43.
+in_chroot() { "$HERE/blender43" --root "$DIR" --no-bind "$@"; }
+
+blender_works() {
+    [[ -x "$DIR/usr/bin/blender" && -f "$DIR/.radiosity-provisioned" ]] || return 1
+    in_chroot /usr/bin/blender -b --factory-startup --python-expr \
+        'import bpy,sys; print("RB_VERSION", bpy.app.version_string); sys.exit(0)' \
+        2>/dev/null | grep -q '^RB_VERSION 4\.3'
+}
+
+[[ -d "$DIR/etc" && ! -e "$DIR/etc/mtab" ]] && ln -s ../proc/self/mounts "$DIR/etc/mtab"
+if blender_works; then
+    log "already provisioned: $DIR"
+    exit 0
+fi
+
+start=$SECONDS
+if ! command -v debootstrap >/dev/null; then
+    log "installing debootstrap"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
+fi
+
+if [[ ! -x "$DIR/usr/bin/apt-get" || ! -f "$DIR/.radiosity-debootstrap-done" ]]; then
+    if [[ -e "$DIR" ]]; then
+        log "removing incomplete chroot $DIR"
+        if grep -qF " $DIR/" /proc/self/mounts; then
+            log "refusing: something is still mounted under $DIR"; exit 1
+        fi
+        rm -rf --one-file-system "$DIR"
+    fi
+    log "debootstrap trixie -> $DIR"
+    debootstrap --variant=minbase trixie "$DIR" "$MIRROR" >"$DIR.debootstrap.log" 2>&1 || {
+        tail -n 30 "$DIR.debootstrap.log" >&2; exit 1; }
+    touch "$DIR/.radiosity-debootstrap-done"
+    log "debootstrap done in $((SECONDS - start))s"
+fi
+
+cp -L /etc/resolv.conf "$DIR/etc/resolv.conf" 2>/dev/null || true
+# never start services inside the chroot
+printf '#!/bin/sh\nexit 101\n' >"$DIR/usr/sbin/policy-rc.d"
+chmod +x "$DIR/usr/sbin/policy-rc.d"
+
+log "apt-get install ${PACKAGES[*]}"
+# Blender looks up mounts via /etc/mtab, which minbase does not create.
+[[ -e "$DIR/etc/mtab" ]] || ln -s ../proc/self/mounts "$DIR/etc/mtab"
+in_chroot /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
+    DEBIAN_FRONTEND=noninteractive LC_ALL=C \
+    sh -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends ${PACKAGES[*]} && apt-get clean" \
+    >"$DIR.apt.log" 2>&1 || { tail -n 30 "$DIR.apt.log" >&2; exit 1; }
+touch "$DIR/.radiosity-provisioned"
+
+if ! blender_works; then
+    log "blender installed but does not run; see: chroot $DIR blender -b"; exit 1
+fi
+log "provisioned $DIR in $((SECONDS - start))s"
