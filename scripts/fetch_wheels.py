@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -101,10 +100,24 @@ def is_good(path: Path, digest: str) -> bool:
 def download(py: str, platform: str, name: str, digest: str, dest: Path) -> None:
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
         cmd = [
-            sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
-            "--no-deps", "--only-binary=:all:", "--no-cache-dir",
-            "--platform", platform, "--python-version", py, "--implementation", "cp",
-            "--dest", tmp, f"{PACKAGE}=={VERSION}",
+            sys.executable,
+            "-m",
+            "pip",
+            "download",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-deps",
+            "--only-binary=:all:",
+            "--no-cache-dir",
+            "--platform",
+            platform,
+            "--python-version",
+            py,
+            "--implementation",
+            "cp",
+            "--dest",
+            tmp,
+            f"{PACKAGE}=={VERSION}",
         ]
         subprocess.run(cmd, check=True)
         got = Path(tmp) / name
@@ -149,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     wanted = {name for _, _, name, _ in WHEELS}
     for extra in sorted(p.name for p in dest.glob("*.whl") if p.name not in wanted):
-        print(f"fetch_wheels: note: unlisted wheel {extra} in {dest} (not bundled)", file=sys.stderr)
+        print(f"fetch_wheels: note: {extra} in {dest} is not listed (not bundled)", file=sys.stderr)
     return 0
 
 
