@@ -35,7 +35,14 @@ blender_works() {
         2>/dev/null | grep -q '^RB_VERSION 4\.3'
 }
 
-[[ -d "$DIR/etc" && ! -e "$DIR/etc/mtab" ]] && ln -s ../proc/self/mounts "$DIR/etc/mtab"
+# Blender looks up mounts via /etc/mtab, which minbase does not create (the link
+# dangles outside the chroot, hence -L).
+fix_mtab() {
+    if [[ -d "$DIR/etc" && ! -L "$DIR/etc/mtab" ]]; then
+        ln -sfn ../proc/self/mounts "$DIR/etc/mtab"
+    fi
+}
+fix_mtab
 if blender_works; then
     log "already provisioned: $DIR"
     exit 0
@@ -69,8 +76,7 @@ printf '#!/bin/sh\nexit 101\n' >"$DIR/usr/sbin/policy-rc.d"
 chmod +x "$DIR/usr/sbin/policy-rc.d"
 
 log "apt-get install ${PACKAGES[*]}"
-# Blender looks up mounts via /etc/mtab, which minbase does not create.
-[[ -e "$DIR/etc/mtab" ]] || ln -s ../proc/self/mounts "$DIR/etc/mtab"
+fix_mtab
 in_chroot /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
     DEBIAN_FRONTEND=noninteractive LC_ALL=C \
     sh -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends ${PACKAGES[*]} && apt-get clean" \
