@@ -1,0 +1,275 @@
+"""Bake and Clear operators."""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+from bpy.props import EnumProperty
+
+from ..core.errors import BakeCancelled, BakeInputError
+from . import viewport
+from .properties import addon_preferences
+from .session import BakeSession, _EditModeGuard
+
+STEP_BUDGET = 0.08  # seconds of solver work per timer tick (timer runs every 0.1 s)
+TIMER_INTERVAL = 0.1
+DEFAULT_PREVIEW_INTERVAL = 0.25
+MAX_REPORTED_WARNINGS = 5
+
+# Events that still reach the viewport during an interactive bake, so the artist can look
+# around; everything else (editing, undo, file operations) waits until the bake ends.
+_NAVIGATION_EVENTS = {
+    "MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "WHEELINMOUSE", "WHEELOUTMOUSE",
+    "MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE",
+    "MOUSESMARTZOOM", "NDOF_MOTION", "NDOF_BUTTON_MENU", "NDOF_BUTTON_FIT",
+    "NUMPAD_0", "NUMPAD_1", "NUMPAD_2", "NUMPAD_3", "NUMPAD_4", "NUMPAD_5", "NUMPAD_6",
+    "NUMPAD_7", "NUMPAD_8", "NUMPAD_9", "NUMPAD_PERIOD", "NUMPAD_PLUS", "NUMPAD_MINUS",
+    "WINDOW_DEACTIVATE", "TIMER_REPORT", "TIMER",
+}
+
+
+def _format_error(exc: BaseException) -> str:
+    if isinstance(exc, BakeInputError):
+        return str(exc) or "The scene cannot be baked"
+    return f"Radiosity bake failed: {type(exc).__name__}: {exc}"
+
+
+def _report_summary(op, summary) -> None:
+    for warning in summary.warnings[:MAX_REPORTED_WARNINGS]:
+        op.report({"WARNING"}, str(warning))
+    if len(summary.warnings) > MAX_REPORTED_WARNINGS:
+        op.report({"WARNING"}, f"… and {len(summary.warnings) - MAX_REPORTED_WARNINGS} more "
+                  "warnings (see the system console)")
+        for warning in summary.warnings[MAX_REPORTED_WARNINGS:]:
+            print(f"Radiosity Bake warning: {warning}")
+    op.report({"INFO"}, summary.message())
+
+
+class RADIOSITY_OT_bake(bpy.types.Operator):
+    """Bake diffuse global illumination (radiosity) into the meshes' color attributes"""
+
+    bl_idname = "radiosity.bake"
+    bl_label = "Bake Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+
+    mode: EnumProperty(
+        name="Mode",
+        items=(
+            ("AUTO", "Auto", "Interactive with live preview when run from the interface, "
+             "blocking otherwise"),
+            ("MODAL", "Interactive", "Bake in the background of the interface with a live "
+             "preview; Esc cancels"),
+            ("BLOCKING", "Blocking", "Bake to completion before returning"),
+        ),
+        default="AUTO",
+        options={"SKIP_SAVE", "HIDDEN"},
+    )
+
+    _running = False  # one interactive bake at a time (class level, shared)
+
+    @classmethod
+    def poll(cls, context):
+        if getattr(context.scene, "radiosity", None) is None:
+            return False
+        if cls._running:
+            cls.poll_message_set("A radiosity bake is already running")
+            return False
+        if context.mode not in {"OBJECT", "EDIT_MESH"}:
+            cls.poll_message_set("Switch to Object Mode or mesh Edit Mode to bake")
+            return False
+        return True
+
+    # --- blocking ---------------------------------------------------------------------
+
+    def execute(self, context):
+        session = BakeSession.from_context(context, show_in_viewport=not bpy.app.background)
+        wm = context.window_manager
+        interactive = not bpy.app.background and context.window is not None
+        if interactive:
+            wm.progress_begin(0, 1000)
+
+        def on_progress(s):
+            if interactive:
+                p = s.progress
+                if p is not None:
+                    wm.progress_update(int(1000 * max(0.0, min(1.0, p.fraction))))
+
+        try:
+            summary = session.run(on_progress, budget_seconds=0.5)
+        except BakeCancelled:
+            self.report({"WARNING"}, "Radiosity bake cancelled")
+            return {"CANCELLED"}
+        except Exception as exc:  # noqa: BLE001 - every failure becomes a message
+            self.report({"ERROR"}, _format_error(exc))
+            return {"CANCELLED"}
+        finally:
+            if interactive:
+                wm.progress_end()
+        _report_summary(self, summary)
+        return {"FINISHED"}
+
+    # --- interactive ------------------------------------------------------------------
+
+    def invoke(self, context, event):
+        # No event loop in background mode: the bake has to finish inside this call.
+        if self.mode == "BLOCKING" or bpy.app.background or context.window is None:
+            return self.execute(context)
+        self._session = BakeSession.from_context(context)
+        try:
+            self._session.start()
+        except Exception as exc:  # noqa: BLE001
+            self.report({"ERROR"}, _format_error(exc))
+            return {"CANCELLED"}
+        prefs = addon_preferences(context)
+        self._live_preview = prefs.live_preview if prefs is not None else True
+        self._preview_interval = (
+            prefs.preview_interval if prefs is not None else DEFAULT_PREVIEW_INTERVAL
+        )
+        self._next_preview = time.perf_counter() + self._preview_interval
+        self._workspace = context.workspace
+        self._wm = context.window_manager
+        self._timer = self._wm.event_timer_add(TIMER_INTERVAL, window=context.window)
+        self._wm.progress_begin(0, 1000)
+        self._wm.modal_handler_add(self)
+        type(self)._running = True
+        self._set_status()
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
+            self._end(cancelled=True)
+            self.report({"WARNING"}, "Radiosity bake cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"} if event.type in _NAVIGATION_EVENTS else {"RUNNING_MODAL"}
+        session = self._session
+        try:
+            done = session.step(STEP_BUDGET)
+            if done:
+                summary = session.finish()
+                self._end(cancelled=False)
+                _report_summary(self, summary)
+                return {"FINISHED"}
+            now = time.perf_counter()
+            if self._live_preview and now >= self._next_preview:
+                session.update_preview()
+                # Keep preview writes to a fraction of the time on big scenes.
+                cost = time.perf_counter() - now
+                self._next_preview = time.perf_counter() + max(self._preview_interval,
+                                                                4.0 * cost)
+        except Exception as exc:  # noqa: BLE001
+            self._end(cancelled=True)
+            self.report({"ERROR"}, _format_error(exc))
+            return {"CANCELLED"}
+        self._set_status()
+        return {"RUNNING_MODAL"}
+
+    def cancel(self, context):
+        """Called by Blender when the modal bake is aborted from outside (file load,
+        window closed)."""
+        self._end(cancelled=True)
+
+    def _set_status(self) -> None:
+        session = self._session
+        try:
+            self._workspace.status_text_set(session.status_text())
+        except ReferenceError:
+            pass
+        p = session.progress
+        if p is not None:
+            self._wm.progress_update(int(1000 * max(0.0, min(1.0, p.fraction))))
+
+    def _end(self, *, cancelled: bool) -> None:
+        if getattr(self, "_timer", None) is not None:
+            self._wm.event_timer_remove(self._timer)
+            self._timer = None
+            self._wm.progress_end()
+            try:
+                self._workspace.status_text_set(None)
+            except ReferenceError:
+                pass
+        type(self)._running = False
+        if cancelled and getattr(self, "_session", None) is not None:
+            self._session.cancel()
+        viewport.tag_redraw(self._wm)
+
+
+class RADIOSITY_OT_clear(bpy.types.Operator):
+    """Remove the baked color attribute (and baked copies) made by Bake Radiosity"""
+
+    bl_idname = "radiosity.clear"
+    bl_label = "Clear Radiosity Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if getattr(context.scene, "radiosity", None) is None:
+            return False
+        if RADIOSITY_OT_bake._running:
+            cls.poll_message_set("A radiosity bake is running")
+            return False
+        if context.mode not in {"OBJECT", "EDIT_MESH"}:
+            cls.poll_message_set("Switch to Object Mode or mesh Edit Mode")
+            return False
+        return True
+
+    def execute(self, context):
+        from . import attributes, scope
+
+        props = context.scene.radiosity
+        name = props.attribute_name.strip() or "RadiosityBake"
+        guard = _EditModeGuard(context.view_layer)
+        try:
+            objects = scope.collect_objects(
+                context.scene, context.view_layer, props.scope, collection=props.collection
+            )
+            guard.leave()
+            removed = attributes.clear_bake(objects, name)
+            removed += _remove_copies(props.copies_collection.strip())
+        except Exception as exc:  # noqa: BLE001
+            guard.restore()
+            self.report({"ERROR"}, _format_error(exc))
+            return {"CANCELLED"}
+        guard.restore()
+        if not removed:
+            self.report({"INFO"}, f'Nothing to clear: no "{name}" bake in the scope')
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Cleared radiosity bake ({removed} item"
+                    f"{'s' if removed != 1 else ''})")
+        return {"FINISHED"}
+
+
+def _remove_copies(collection_name: str) -> int:
+    """Remove baked copies (objects marked as not receiving the bake in the copies
+    collection) and their meshes. Returns how many objects went."""
+    coll = bpy.data.collections.get(collection_name) if collection_name else None
+    if coll is None or coll.library is not None:
+        return 0
+    removed = 0
+    for obj in list(coll.objects):
+        settings = getattr(obj, "radiosity", None)
+        if settings is not None and not settings.receives_bake and not settings.casts_shadows:
+            mesh = obj.data if obj.type == "MESH" else None
+            bpy.data.objects.remove(obj)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+            removed += 1
+    if not coll.objects and not coll.children:
+        bpy.data.collections.remove(coll)
+    return removed
+
+
+CLASSES = (RADIOSITY_OT_bake, RADIOSITY_OT_clear)
+
+
+def register() -> None:
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister() -> None:
+    RADIOSITY_OT_bake._running = False
+    for cls in reversed(CLASSES):
+        if cls.is_registered:
+            bpy.utils.unregister_class(cls)

@@ -1,0 +1,301 @@
+"""Scene and object settings of Radiosity Bake (``scene.radiosity``, ``obj.radiosity``).
+
+Every field of :class:`core.settings.BakeSettings` has a property of the same name here, so
+``to_core_settings()`` is a plain copy; ``tests/test_operators.py`` checks that none is missing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from ..core.settings import BakeSettings
+
+_D = BakeSettings()  # defaults come from the core so the two never drift apart
+
+DEFAULT_ATTRIBUTE_NAME = "RadiosityBake"
+DEFAULT_COPIES_COLLECTION = "Radiosity Bake"
+
+SCOPE_ITEMS = (
+    ("VISIBLE", "Visible", "Every visible mesh in the view layer receives the bake"),
+    ("SELECTED", "Selected", "Only selected meshes receive the bake; the rest of the "
+     "visible scene still casts shadows and bounces light"),
+    ("COLLECTION", "Collection", "Meshes of one collection receive the bake; the rest of "
+     "the visible scene still casts shadows and bounces light"),
+)
+
+OUTPUT_ITEMS = (
+    ("ATTRIBUTE", "Color Attribute", "Store the light in a face-corner color attribute of "
+     "each mesh"),
+    ("COPIES", "Baked Copies", "Create new objects with the refined mesh and its lighting "
+     "in a separate collection; the originals are not changed"),
+)
+
+DATA_TYPE_ITEMS = (
+    ("FLOAT_COLOR", "Float", "32-bit float per channel, keeps values above 1 (HDR)"),
+    ("BYTE_COLOR", "Byte", "8-bit per channel, sRGB encoded, clipped to 1 (smaller files, "
+     "game engines)"),
+)
+
+
+def addon_package() -> str:
+    """The add-on's top package name (``radiosity_addon`` or ``bl_ext.<repo>.radiosity_addon``)."""
+    return __package__.rpartition(".")[0]
+
+
+def addon_preferences(context=None):
+    """The add-on preferences, or None when the add-on was registered by hand (tests, CLI)."""
+    context = context or bpy.context
+    addon = context.preferences.addons.get(addon_package())
+    return addon.preferences if addon is not None else None
+
+
+class RadiosityBakeSettings(bpy.types.PropertyGroup):
+    """Everything the Bake button uses, stored per scene."""
+
+    # --- Quality ----------------------------------------------------------------------
+    hemicube_resolution: IntProperty(
+        name="Hemicube Resolution",
+        description="Pixels along the edge of each shooter's view of the scene. Higher "
+        "catches small and distant surfaces more reliably but is slower",
+        default=_D.hemicube_resolution, min=8, soft_max=256, max=1024,
+    )
+    light_samples: IntProperty(
+        name="Light Samples",
+        description="Shadow rays per baked point towards each light and emissive surface. "
+        "More gives smoother soft shadows",
+        default=_D.light_samples, min=1, soft_max=512, max=16384,
+    )
+    gather_rays: IntProperty(
+        name="Gather Rays",
+        description="Rays per baked point that collect bounced (indirect) light at the "
+        "end. More removes blotches in the bounce light",
+        default=_D.gather_rays, min=0, soft_max=2048, max=65536,
+    )
+    seed: IntProperty(
+        name="Seed",
+        description="Random seed for the sampling pattern; change it to get a different "
+        "noise pattern",
+        default=_D.seed, min=0,
+    )
+    threads: IntProperty(
+        name="Threads",
+        description="CPU threads to use (0 = all cores)",
+        default=_D.threads, min=0, max=1024,
+    )
+
+    # --- Meshing ----------------------------------------------------------------------
+    max_element_size: FloatProperty(
+        name="Element Size",
+        description="Longest edge of the pieces the surfaces are cut into for the lighting "
+        "solution. Smaller captures finer shadows but is slower (0 = automatic, "
+        "1/40 of the scene size)",
+        default=_D.max_element_size, min=0.0, soft_max=10.0, subtype="DISTANCE",
+        unit="LENGTH", precision=3,
+    )
+    max_patch_size: FloatProperty(
+        name="Patch Size",
+        description="Size of the groups of pieces that shoot light together. Larger is "
+        "faster but less precise near emitters (0 = automatic, 4 × element size)",
+        default=_D.max_patch_size, min=0.0, soft_max=40.0, subtype="DISTANCE",
+        unit="LENGTH", precision=3,
+    )
+    min_element_size: FloatProperty(
+        name="Min Element Size",
+        description="Adaptive subdivision never cuts pieces smaller than this "
+        "(0 = automatic, 1/8 of the element size)",
+        default=_D.min_element_size, min=0.0, soft_max=1.0, subtype="DISTANCE",
+        unit="LENGTH", precision=4,
+    )
+    adaptive_threshold: FloatProperty(
+        name="Subdivision Threshold",
+        description="How different the light on neighbouring pieces may be before they "
+        "are cut finer. Lower gives crisper shadow edges and more geometry",
+        default=_D.adaptive_threshold, min=0.0, max=10.0, soft_max=1.0, subtype="FACTOR",
+        precision=3,
+    )
+    refinement_passes: IntProperty(
+        name="Refinement Passes",
+        description="Rounds of solve, subdivide where the light changes, solve again "
+        "(0 = no adaptive subdivision)",
+        default=_D.refinement_passes, min=0, soft_max=5, max=20,
+    )
+    element_budget: IntProperty(
+        name="Max Elements",
+        description="Upper limit on the number of pieces, protects against runaway "
+        "subdivision",
+        default=_D.element_budget, min=1, soft_max=2_000_000,
+    )
+    crease_angle: FloatProperty(
+        name="Crease Angle",
+        description="Corners sharper than this keep separate colors per face; smoother "
+        "ones are blended",
+        default=_D.crease_angle, min=0.0, max=3.14159265, subtype="ANGLE",
+    )
+
+    # --- Convergence ------------------------------------------------------------------
+    convergence: FloatProperty(
+        name="Convergence",
+        description="Stop when the light not yet distributed falls below this fraction of "
+        "the emitted light. Lower is more accurate and slower",
+        default=_D.convergence, min=0.0, max=1.0, soft_min=1e-5, precision=5, step=0.01,
+    )
+    max_shots: IntProperty(
+        name="Max Shots",
+        description="Stop after this many shooting steps (0 = no limit)",
+        default=_D.max_shots, min=0,
+    )
+    time_limit: FloatProperty(
+        name="Time Limit",
+        description="Stop shooting after this many seconds and use what was found so far "
+        "(0 = no limit)",
+        default=_D.time_limit, min=0.0, soft_max=3600.0, subtype="TIME_ABSOLUTE",
+        unit="TIME_ABSOLUTE",
+    )
+    overshoot: BoolProperty(
+        name="Overshooting",
+        description="Shoot a little more than the current light to converge in fewer "
+        "steps (Southwell over-relaxation)",
+        default=_D.overshoot,
+    )
+
+    # --- Scope and sources --------------------------------------------------------------
+    scope: EnumProperty(
+        name="Bake", description="Which objects receive the bake", items=SCOPE_ITEMS,
+        default="VISIBLE",
+    )
+    collection: PointerProperty(
+        name="Collection", description="Collection whose meshes receive the bake",
+        type=bpy.types.Collection,
+    )
+    include_lights: BoolProperty(
+        name="Lights",
+        description="Use the scene's lamps (point, spot, sun, area) as light sources "
+        "besides emissive materials",
+        default=True,
+    )
+    include_world: BoolProperty(
+        name="World",
+        description="Use the world color as uniform sky light",
+        default=True,
+    )
+
+    # --- Output -----------------------------------------------------------------------
+    output_mode: EnumProperty(
+        name="Output", description="Where the baked light goes", items=OUTPUT_ITEMS,
+        default="ATTRIBUTE",
+    )
+    attribute_name: StringProperty(
+        name="Attribute",
+        description="Name of the color attribute that holds the baked light",
+        default=DEFAULT_ATTRIBUTE_NAME, maxlen=63,
+    )
+    data_type: EnumProperty(
+        name="Data Type", description="Precision of the color attribute",
+        items=DATA_TYPE_ITEMS, default="FLOAT_COLOR",
+    )
+    exposure: FloatProperty(
+        name="Exposure",
+        description="Brighten or darken the stored light, in stops (each +1 doubles it)",
+        default=0.0, soft_min=-10.0, soft_max=10.0, step=10, precision=2,
+    )
+    copies_collection: StringProperty(
+        name="Copies Collection",
+        description="Collection that receives the baked copies (replaced on every bake)",
+        default=DEFAULT_COPIES_COLLECTION, maxlen=63,
+    )
+    preview_material: BoolProperty(
+        name="Preview Material",
+        description="Give the baked copies an emission material that shows the baked light "
+        "in Material Preview and Rendered mode",
+        default=True,
+    )
+
+    def to_core_settings(self) -> BakeSettings:
+        """The core's settings, copied field by field."""
+        values = {}
+        for f in dataclasses.fields(BakeSettings):
+            if hasattr(self, f.name):
+                value = getattr(self, f.name)
+                if isinstance(value, float):  # stored as float32: 0.15 -> 0.15000000596
+                    value = float(f"{value:.7g}")
+                values[f.name] = type(getattr(_D, f.name))(value)
+        return BakeSettings(**values)
+
+    def from_core_settings(self, settings: BakeSettings) -> None:
+        for f in dataclasses.fields(BakeSettings):
+            if hasattr(self, f.name):
+                setattr(self, f.name, getattr(settings, f.name))
+
+
+class RadiosityObjectSettings(bpy.types.PropertyGroup):
+    """How one object takes part in the bake."""
+
+    contributes_light: BoolProperty(
+        name="Contributes Light",
+        description="Emissive materials of this object light the scene (and lamps, for a "
+        "light object)",
+        default=True,
+    )
+    casts_shadows: BoolProperty(
+        name="Casts Shadows",
+        description="The object blocks and bounces light for the others",
+        default=True,
+    )
+    receives_bake: BoolProperty(
+        name="Receives Bake",
+        description="The object gets baked colors (when it is in the bake scope)",
+        default=True,
+    )
+
+
+class RadiosityPreferences(bpy.types.AddonPreferences):
+    bl_idname = ""  # set to the add-on package in register()
+
+    live_preview: BoolProperty(
+        name="Live Preview",
+        description="Show the partial solution in the viewport while baking",
+        default=True,
+    )
+    preview_interval: FloatProperty(
+        name="Preview Interval",
+        description="Seconds between viewport preview updates while baking",
+        default=0.25, min=0.05, max=10.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE",
+    )
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "live_preview")
+        row = layout.row()
+        row.active = self.live_preview
+        row.prop(self, "preview_interval")
+
+
+CLASSES = (RadiosityBakeSettings, RadiosityObjectSettings, RadiosityPreferences)
+
+
+def register() -> None:
+    RadiosityPreferences.bl_idname = addon_package()
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.radiosity = PointerProperty(type=RadiosityBakeSettings)
+    bpy.types.Object.radiosity = PointerProperty(type=RadiosityObjectSettings)
+
+
+def unregister() -> None:
+    for owner in (bpy.types.Object, bpy.types.Scene):
+        if hasattr(owner, "radiosity"):
+            del owner.radiosity
+    for cls in reversed(CLASSES):
+        if cls.is_registered:
+            bpy.utils.unregister_class(cls)

@@ -1,0 +1,414 @@
+"""One bake over one scene: the piece shared by the modal operator, the blocking operator
+and the command line.
+
+Life cycle::
+
+    session = BakeSession.from_scene(scene, view_layer)   # or BakeSession(scene, ...)
+    session.start()              # snapshot, leave Edit Mode, extraction, BakeJob
+    while not session.step(0.08):
+        session.update_preview()  # temporary attribute "<name>_preview", Solid view
+    summary = session.finish()   # final attribute / baked copies, preview removed
+    # or, at any point after start():
+    session.cancel()             # scene exactly as before start()
+
+``run()`` does the whole thing blocking (background mode, Python, CLI). Any failure inside
+``start``/``finish``/``run`` leaves the scene as it was and re-raises; core input problems
+arrive as :class:`core.errors.BakeInputError` whose message is meant for an artist.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import bpy
+
+from ..core.errors import BakeCancelled, BakeInputError
+from ..core.settings import BakeSettings
+from . import viewport
+from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
+
+PREVIEW_SUFFIX = "_preview"
+
+
+@dataclass
+class BakeOptions:
+    """What to bake and where to put it (the Blender side of the panel)."""
+
+    scope: str = "VISIBLE"
+    collection: object = None  # bpy.types.Collection for scope COLLECTION
+    output_mode: str = "ATTRIBUTE"  # or "COPIES"
+    attribute_name: str = DEFAULT_ATTRIBUTE_NAME
+    data_type: str = "FLOAT_COLOR"
+    exposure: float = 0.0
+    include_lights: bool = True
+    include_world: bool = True
+    copies_collection: str = DEFAULT_COPIES_COLLECTION
+    preview_material: bool = True
+
+    @classmethod
+    def from_props(cls, props) -> BakeOptions:
+        return cls(
+            scope=props.scope,
+            collection=props.collection,
+            output_mode=props.output_mode,
+            attribute_name=props.attribute_name.strip() or DEFAULT_ATTRIBUTE_NAME,
+            data_type=props.data_type,
+            exposure=props.exposure,
+            include_lights=props.include_lights,
+            include_world=props.include_world,
+            copies_collection=props.copies_collection.strip() or DEFAULT_COPIES_COLLECTION,
+            preview_material=props.preview_material,
+        )
+
+
+@dataclass
+class BakeSummary:
+    objects: int
+    elements: int
+    shots: int
+    seconds: float
+    output_mode: str
+    attribute_name: str
+    written: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+    def message(self) -> str:
+        where = (
+            f'attribute "{self.attribute_name}"'
+            if self.output_mode == "ATTRIBUTE"
+            else f"{len(self.written)} baked copies"
+        )
+        text = (
+            f"Radiosity baked {self.objects} object{'s' if self.objects != 1 else ''} "
+            f"into {where} in {self.seconds:.1f} s: {self.elements:,} elements, "
+            f"{self.shots:,} shots"
+        )
+        if self.warnings:
+            text += f", {len(self.warnings)} warning{'s' if len(self.warnings) != 1 else ''}"
+        return text
+
+
+def _blender():
+    """The Blender-side modules of the other half of the layer, imported late so this
+    module stays importable while they are being written."""
+    from . import attributes, extract, scope
+
+    return scope, extract, attributes
+
+
+def _target_objects(extraction) -> list:
+    """Objects that receive the bake, from an Extraction."""
+    out = []
+    for t in extraction.targets:
+        obj = t if isinstance(t, bpy.types.Object) else getattr(t, "object", None)
+        if obj is not None and obj not in out:
+            out.append(obj)
+    return out
+
+
+def _unique_meshes(objects) -> list:
+    meshes = []
+    for obj in objects:
+        if obj.type == "MESH" and obj.data not in meshes:
+            meshes.append(obj.data)
+    return meshes
+
+
+class _EditModeGuard:
+    """Leaves Edit Mode for the bake (edit data is flushed to the meshes) and goes back
+    into it with the same objects, active object and selection afterwards."""
+
+    def __init__(self, view_layer):
+        self.view_layer = view_layer
+        self.objects = [o for o in view_layer.objects if o.mode == "EDIT"]
+        self.active = view_layer.objects.active
+        self.left = False
+
+    def leave(self) -> None:
+        if not self.objects or self.active is None:
+            return
+        bpy.ops.object.mode_set(mode="OBJECT")
+        self.left = True
+
+    def restore(self) -> None:
+        if not self.left:
+            return
+        self.left = False
+        vl = self.view_layer
+        try:
+            selection = {o.name: o.select_get(view_layer=vl) for o in vl.objects}
+            for o in vl.objects:
+                o.select_set(o in self.objects, view_layer=vl)
+            vl.objects.active = self.active
+            bpy.ops.object.mode_set(mode="EDIT")
+            for o in vl.objects:
+                o.select_set(selection.get(o.name, False), view_layer=vl)
+        except (ReferenceError, RuntimeError):
+            pass  # objects were removed meanwhile: stay in Object Mode
+
+
+class BakeSession:
+    """Runs one bake of ``scene``/``view_layer`` with core ``settings`` and ``options``."""
+
+    def __init__(
+        self,
+        scene,
+        view_layer=None,
+        settings: BakeSettings | None = None,
+        options: BakeOptions | None = None,
+        *,
+        window_manager=None,
+        show_in_viewport: bool = True,
+    ):
+        self.scene = scene
+        self.view_layer = view_layer or bpy.context.view_layer
+        props = getattr(scene, "radiosity", None)
+        if settings is None:
+            settings = props.to_core_settings() if props is not None else BakeSettings()
+        if options is None:
+            options = BakeOptions.from_props(props) if props is not None else BakeOptions()
+        self.settings = settings
+        self.options = options
+        self.window_manager = window_manager or bpy.context.window_manager
+        self.show_in_viewport = show_in_viewport
+
+        self.extraction = None
+        self.job = None
+        self.targets: list = []
+        self.meshes: list = []
+        self.preview_name: str | None = None
+        self._attr_states: dict = {}
+        self._shading = None
+        self._edit = None
+        self._preview_written = False
+        self._started_at = 0.0
+        self.state = "NEW"  # NEW, RUNNING, FINISHED, CANCELLED
+
+    @classmethod
+    def from_context(cls, context, **kwargs) -> BakeSession:
+        return cls(context.scene, context.view_layer, window_manager=context.window_manager,
+                   **kwargs)
+
+    # --- life cycle -------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Collect, extract and set up the solver. Raises BakeInputError for a scene that
+        cannot be baked; the scene is then unchanged."""
+        from ..core.job import BakeJob
+
+        if self.state != "NEW":
+            raise RuntimeError("a BakeSession can only be started once")
+        scope_mod, extract_mod, _attributes = _blender()
+        opts = self.options
+        if opts.scope == "COLLECTION" and opts.collection is None:
+            raise BakeInputError("Choose a collection to bake, or change Bake to Visible")
+        self._started_at = time.perf_counter()
+        self._edit = _EditModeGuard(self.view_layer)
+        try:
+            objects = scope_mod.collect_objects(
+                self.scene, self.view_layer, opts.scope, collection=opts.collection
+            )
+            if not objects:
+                raise BakeInputError(
+                    "Nothing to bake: no visible mesh in the bake scope receives the bake"
+                )
+            extract_mod.flush_edit_mode(objects)
+            self._edit.leave()
+            depsgraph = self.view_layer.depsgraph
+            depsgraph.update()
+            extraction = extract_mod.extract_scene(
+                depsgraph, objects,
+                include_lights=opts.include_lights, include_world=opts.include_world,
+            )
+            targets = _target_objects(extraction)
+            if not targets:
+                raise BakeInputError(
+                    "Nothing to bake: no visible mesh in the bake scope receives the bake"
+                )
+            job = BakeJob(extraction.scene, self.settings)
+        except BaseException:
+            self._edit.restore()
+            raise
+        self.extraction = extraction
+        self.targets = targets
+        self.meshes = _unique_meshes(targets)
+        self._attr_states = {m.name: viewport.MeshAttributeState.take(m) for m in self.meshes}
+        self.preview_name = self._free_preview_name()
+        if self.show_in_viewport:
+            self._shading = viewport.ShadingSnapshot.take(
+                list(viewport.view3d_spaces(self.window_manager))
+            )
+        self.job = job
+        self.state = "RUNNING"
+
+    def step(self, budget_seconds: float) -> bool:
+        """Advance the solve by about ``budget_seconds``; True once it has finished."""
+        self._require("RUNNING")
+        return bool(self.job.step(budget_seconds))
+
+    @property
+    def progress(self):
+        p = self.job.progress if self.job is not None else None
+        return p() if callable(p) else p
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._started_at if self._started_at else 0.0
+
+    def status_text(self) -> str:
+        p = self.progress
+        if p is None:
+            return "Radiosity: preparing…"
+        return (
+            f"Radiosity: {p.stage} · {p.shots:,} shots · unshot {100.0 * p.unshot_fraction:.2f}%"
+            f" · {self.elapsed:.1f} s · Esc to cancel"
+        )
+
+    def update_preview(self) -> None:
+        """Write the partial solution into the temporary preview attribute and show it."""
+        self._require("RUNNING")
+        _scope, _extract, attributes = _blender()
+        corners = self.job.preview_corners()
+        attributes.write_corner_colors(
+            self.extraction, corners, name=self.preview_name, data_type="FLOAT_COLOR",
+            exposure=self.options.exposure,
+        )
+        for mesh in self.meshes:
+            viewport.set_active_color(mesh, self.preview_name, render=False)
+            mesh.update()
+        if self.show_in_viewport and not self._preview_written:
+            viewport.show_attribute_in_spaces(list(viewport.view3d_spaces(self.window_manager)))
+        self._preview_written = True
+        if self.show_in_viewport:
+            viewport.tag_redraw(self.window_manager)
+
+    def cancel(self) -> None:
+        """Undo everything since start(): preview attributes, active attributes, viewport
+        shading, Edit Mode."""
+        if self.state != "RUNNING":
+            return
+        self.state = "CANCELLED"
+        self._close_job()
+        self._remove_preview()
+        for mesh in self.meshes:
+            state = self._attr_states.get(mesh.name)
+            if state is not None:
+                state.restore(mesh)
+        if self._shading is not None:
+            self._shading.restore()
+            viewport.tag_redraw(self.window_manager)
+        self._edit.restore()
+
+    def finish(self) -> BakeSummary:
+        """Write the final result (attribute or baked copies) and show it."""
+        self._require("RUNNING")
+        _scope, _extract, attributes = _blender()
+        opts = self.options
+        try:
+            result = self.job.result()
+            self._remove_preview()
+            for mesh in self.meshes:
+                self._attr_states[mesh.name].restore(mesh)
+            if opts.output_mode == "COPIES":
+                copies = attributes.write_baked_copies(
+                    self.extraction, result, name=opts.attribute_name,
+                    collection_name=opts.copies_collection,
+                )
+                for obj in copies:
+                    self._exclude_from_bakes(obj)
+                    if obj.type == "MESH":
+                        viewport.set_active_color(obj.data, opts.attribute_name)
+                if opts.preview_material:
+                    viewport.assign_preview_material(copies, opts.attribute_name)
+                written = [o.name for o in copies]
+            else:
+                written = list(attributes.write_corner_colors(
+                    self.extraction, result.corner_radiance, name=opts.attribute_name,
+                    data_type=opts.data_type, exposure=opts.exposure,
+                ))
+                for mesh in self.meshes:
+                    viewport.set_active_color(mesh, opts.attribute_name)
+                    mesh.update()
+        except BaseException:
+            self.cancel()
+            raise
+        self.state = "FINISHED"
+        self._close_job()
+        if self.show_in_viewport:
+            viewport.show_attribute_in_spaces(list(viewport.view3d_spaces(self.window_manager)))
+            viewport.tag_redraw(self.window_manager)
+        self._edit.restore()
+        p = self.progress
+        return BakeSummary(
+            objects=len(self.targets),
+            elements=int(len(result.element_triangles)),
+            shots=int(p.shots) if p is not None else int(result.stats.get("shots", 0)),
+            seconds=self.elapsed,
+            output_mode=opts.output_mode,
+            attribute_name=opts.attribute_name,
+            written=written,
+            warnings=list(getattr(self.extraction, "warnings", []) or []),
+        )
+
+    def run(self, progress_callback=None, budget_seconds: float = 0.25) -> BakeSummary:
+        """Blocking bake. ``progress_callback(session)`` is called after each slice;
+        returning False cancels (the scene is restored and BakeCancelled raised)."""
+        if self.state == "NEW":
+            self.start()
+        try:
+            while not self.step(budget_seconds):
+                if progress_callback is not None and progress_callback(self) is False:
+                    raise BakeCancelled("cancelled")
+            if progress_callback is not None:
+                progress_callback(self)
+        except BaseException:
+            self.cancel()
+            raise
+        return self.finish()
+
+    # --- helpers ----------------------------------------------------------------------
+
+    def _require(self, state: str) -> None:
+        if self.state != state:
+            raise RuntimeError(f"bake session is {self.state}, expected {state}")
+
+    def _close_job(self) -> None:
+        close = getattr(self.job, "close", None)
+        if close is not None:
+            try:
+                close()
+            except Exception:  # noqa: BLE001 - releasing ray-tracing memory only
+                pass
+
+    def _free_preview_name(self) -> str:
+        taken = set()
+        for state in self._attr_states.values():
+            taken.update(state.names)
+        base = f"{self.options.attribute_name}{PREVIEW_SUFFIX}"
+        name, i = base, 1
+        while name in taken:
+            name = f"{base}.{i:03d}"
+            i += 1
+        return name
+
+    def _remove_preview(self) -> None:
+        if not self.preview_name:
+            return
+        for mesh in self.meshes:
+            state = self._attr_states.get(mesh.name)
+            if state is not None and self.preview_name in state.names:
+                continue  # existed before the bake: never ours
+            attr = mesh.attributes.get(self.preview_name)
+            if attr is not None:
+                mesh.attributes.remove(attr)
+                mesh.update()
+
+    @staticmethod
+    def _exclude_from_bakes(obj) -> None:
+        """Baked copies show light already; they must not receive, block or emit again."""
+        settings = getattr(obj, "radiosity", None)
+        if settings is not None:
+            settings.receives_bake = False
+            settings.casts_shadows = False
+            settings.contributes_light = False

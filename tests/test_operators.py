@@ -1,0 +1,387 @@
+"""The add-on inside bpy: registration, properties, bake/clear operators, the bake session
+(modal steps, preview, cancel), Edit Mode."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import radiosity_addon  # noqa: E402
+from radiosity_addon.core.settings import BakeSettings  # noqa: E402
+
+ATTR = "RadiosityBake"
+
+
+def _have(module: str, name: str | None = None) -> bool:
+    try:
+        mod = importlib.import_module(module)
+    except ImportError:
+        return False
+    return name is None or hasattr(mod, name)
+
+
+# The bake needs the core's BakeJob and the extraction/attribute writers of the Blender layer.
+HAVE_BAKE = _have("radiosity_addon.core.job", "BakeJob") and all(
+    _have(f"radiosity_addon.blender.{m}") for m in ("scope", "extract", "attributes")
+)
+needs_bake = pytest.mark.skipif(
+    not HAVE_BAKE, reason="core.job.BakeJob or blender.{scope,extract,attributes} missing"
+)
+
+FAST = dict(hemicube_resolution=16, light_samples=8, gather_rays=16, max_element_size=0.25,
+            refinement_passes=0)
+
+
+@pytest.fixture(scope="module")
+def addon():
+    radiosity_addon.register()
+    yield radiosity_addon
+    radiosity_addon.unregister()
+
+
+def _emission_material(name="Light", strength=10.0):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Color"].default_value = (1, 1, 1, 1)
+    em.inputs["Strength"].default_value = strength
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+def _diffuse_material(name="Floor", color=(0.8, 0.8, 0.8)):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (*color, 1.0)
+    mat.diffuse_color = (*color, 1.0)
+    return mat
+
+
+def make_scene(**settings):
+    """Emissive quad facing down 1.5 m above a 4 m floor; world black."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (0, 0, 0)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=4)
+    floor = bpy.context.object
+    floor.name = "Floor"
+    floor.data.materials.append(_diffuse_material())
+    bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
+    lamp = bpy.context.object
+    lamp.name = "Emitter"
+    lamp.data.materials.append(_emission_material())
+    for key, value in {**FAST, **settings}.items():
+        setattr(scene.radiosity, key, value)
+    bpy.ops.object.select_all(action="DESELECT")
+    floor.select_set(True)
+    bpy.context.view_layer.objects.active = floor
+    return scene, floor, lamp
+
+
+_ATTR_LAYOUT = {
+    "FLOAT_COLOR": ("color", 4, float), "BYTE_COLOR": ("color", 4, float),
+    "FLOAT_VECTOR": ("vector", 3, float), "FLOAT2": ("vector", 2, float),
+    "FLOAT": ("value", 1, float), "INT": ("value", 1, np.int32),
+    "INT8": ("value", 1, np.int32), "INT32_2D": ("value", 2, np.int32),
+    "BOOLEAN": ("value", 1, bool), "QUATERNION": ("value", 4, float),
+}
+
+
+def attr_data(mesh, name):
+    a = mesh.attributes[name]
+    layout = _ATTR_LAYOUT.get(a.data_type)
+    if layout is None:
+        return None
+    key, width, dtype = layout
+    buf = np.empty(len(a.data) * width, dtype)
+    a.data.foreach_get(key, buf)
+    return buf
+
+
+def mesh_state(mesh):
+    """Everything about a mesh's attributes that a cancelled bake must leave unchanged."""
+    colors = mesh.color_attributes
+    return {
+        "names": [(a.name, a.domain, a.data_type) for a in mesh.attributes],
+        "active": mesh.attributes.active.name if mesh.attributes.active else None,
+        "active_index": mesh.attributes.active_index,
+        "active_color": colors.active_color_name,
+        "active_color_index": colors.active_color_index,
+        "render_color_index": colors.render_color_index,
+        "data": {a.name: attr_data(mesh, a.name) for a in mesh.attributes},
+    }
+
+
+def assert_same_state(before, after):
+    assert after["names"] == before["names"]
+    for key in ("active", "active_index", "active_color", "active_color_index",
+                "render_color_index"):
+        assert after[key] == before[key], key
+    for name, data in before["data"].items():
+        if data is not None:
+            np.testing.assert_array_equal(after["data"][name], data, err_msg=name)
+
+
+def floor_colors(floor, name=ATTR):
+    a = floor.data.color_attributes[name]
+    buf = np.empty(len(a.data) * 4)
+    a.data.foreach_get("color", buf)
+    return buf.reshape(-1, 4)
+
+
+# --- registration -----------------------------------------------------------------------
+
+
+def _trace():
+    from radiosity_addon.blender import operators, panels, properties
+
+    classes = properties.CLASSES + operators.CLASSES + panels.CLASSES
+    return {
+        "scene_prop": "radiosity" in bpy.types.Scene.bl_rna.properties,
+        "object_prop": "radiosity" in bpy.types.Object.bl_rna.properties,
+        "scene_attr": hasattr(bpy.types.Scene, "radiosity"),
+        "classes": [c.__name__ for c in classes if c.is_registered],
+        "types": [n for n in dir(bpy.types) if n.startswith("RADIOSITY_")],
+        "cli": radiosity_addon._cli_handle is not None,
+    }
+
+
+def test_register_unregister_twice_leaves_no_trace(capfd):
+    from radiosity_addon.blender import cli
+
+    radiosity_addon.unregister()  # in case another module left it registered
+    clean = _trace()
+    assert clean == {"scene_prop": False, "object_prop": False, "scene_attr": False,
+                     "classes": [], "types": [], "cli": False}
+    for _ in range(2):
+        radiosity_addon.register()
+        t = _trace()
+        assert t["scene_prop"] and t["object_prop"] and t["cli"]
+        assert "RADIOSITY_OT_bake" in t["classes"] and "RADIOSITY_PT_render" in t["classes"]
+        assert hasattr(bpy.ops.radiosity, "bake")
+        radiosity_addon.unregister()
+        assert _trace() == clean
+    # The CLI command id is free again: registering it does not warn about a duplicate.
+    capfd.readouterr()
+    handle = bpy.utils.register_cli_command(cli.NAME, lambda argv: 0)
+    bpy.utils.unregister_cli_command(handle)
+    captured = capfd.readouterr()
+    assert "already" not in (captured.err + captured.out).lower()
+
+
+def test_every_core_setting_has_a_property(addon):
+    props = bpy.context.scene.radiosity
+    for f in dataclasses.fields(BakeSettings):
+        assert hasattr(props, f.name), f"scene.radiosity lacks {f.name}"
+    assert props.to_core_settings() == BakeSettings()  # same defaults as the core
+
+    props.hemicube_resolution = 32
+    props.convergence = 0.01
+    props.overshoot = True
+    props.crease_angle = math.radians(40)
+    s = props.to_core_settings()
+    assert (s.hemicube_resolution, s.convergence, s.overshoot) == (32, 0.01, True)
+    assert s.crease_angle == pytest.approx(math.radians(40), rel=1e-6)
+    props.from_core_settings(BakeSettings())
+    assert props.to_core_settings() == BakeSettings()
+
+
+def test_panel_and_object_properties(addon):
+    obj_props = bpy.types.Object.bl_rna.properties["radiosity"].fixed_type
+    names = set(obj_props.properties.keys())
+    assert {"contributes_light", "casts_shadows", "receives_bake"} <= names
+    props = bpy.context.scene.radiosity
+    assert props.attribute_name == ATTR
+    assert props.output_mode == "ATTRIBUTE" and props.data_type == "FLOAT_COLOR"
+    for panel in ("RADIOSITY_PT_render", "RADIOSITY_PT_view3d", "RADIOSITY_PT_object"):
+        assert hasattr(bpy.types, panel)
+    for sub in ("quality", "meshing", "convergence", "output"):
+        assert getattr(bpy.types, f"RADIOSITY_PT_render_{sub}").bl_parent_id == (
+            "RADIOSITY_PT_render")
+
+
+# --- bake operator ----------------------------------------------------------------------
+
+
+@needs_bake
+def test_blocking_bake_writes_attribute(addon):
+    scene, floor, lamp = make_scene()
+    result = bpy.ops.radiosity.bake()
+    assert result == {"FINISHED"}
+    colors = floor.data.color_attributes
+    assert ATTR in colors and colors[ATTR].domain == "CORNER"
+    assert colors.active_color_name == ATTR
+    assert not any(n.endswith("_preview") for n in floor.data.attributes.keys())
+    rgb = floor_colors(floor)[:, :3]
+    assert np.isfinite(rgb).all() and rgb.max() > 0
+    # lit from above: the floor's centre is brighter than its corners
+    assert rgb.max() > 1.5 * rgb.min()
+
+
+@needs_bake
+def test_invoke_in_background_runs_to_completion(addon):
+    scene, floor, _lamp = make_scene(data_type="BYTE_COLOR")
+    assert bpy.app.background
+    assert bpy.ops.radiosity.bake("INVOKE_DEFAULT") == {"FINISHED"}
+    assert floor.data.color_attributes[ATTR].data_type == "BYTE_COLOR"
+
+
+@needs_bake
+def test_bake_error_reports_and_leaves_scene_unchanged(addon):
+    scene, floor, lamp = make_scene()
+    bpy.data.objects.remove(lamp)
+    scene.radiosity.include_world = False
+    before = mesh_state(floor.data)
+    with pytest.raises(RuntimeError) as info:  # background: an ERROR report raises
+        bpy.ops.radiosity.bake()
+    assert "Traceback" not in str(info.value)
+    assert_same_state(before, mesh_state(floor.data))
+
+
+@needs_bake
+def test_nothing_to_bake(addon):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with pytest.raises(RuntimeError, match="(?i)nothing to bake"):
+        bpy.ops.radiosity.bake()
+
+
+@needs_bake
+def test_clear_removes_the_bake(addon):
+    scene, floor, _lamp = make_scene()
+    floor.data.color_attributes.new("Col", "BYTE_COLOR", "POINT")
+    bpy.ops.radiosity.bake()
+    assert ATTR in floor.data.color_attributes
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert ATTR not in floor.data.color_attributes
+    assert "Col" in floor.data.color_attributes
+
+
+# --- the session as the modal operator drives it ----------------------------------------
+
+
+@needs_bake
+def test_session_steps_preview_and_cancel_restore_exactly(addon):
+    from radiosity_addon.blender.session import BakeSession
+
+    scene, floor, lamp = make_scene()
+    me = floor.data
+    # An earlier bake and a hand-painted attribute, neither active for the viewport.
+    rng = np.random.default_rng(1)
+    old = me.color_attributes.new(ATTR, "FLOAT_COLOR", "CORNER")
+    old.data.foreach_set("color", rng.random(len(old.data) * 4))
+    paint = me.color_attributes.new("Paint", "BYTE_COLOR", "POINT")
+    paint.data.foreach_set("color", rng.random(len(paint.data) * 4))
+    me.color_attributes.active_color = paint
+    me.color_attributes.render_color_index = 0
+    me.attributes.active = me.attributes["position"]
+    before = {m.name: mesh_state(m) for m in (floor.data, lamp.data)}
+
+    session = BakeSession.from_context(bpy.context)
+    session.start()
+    preview = session.preview_name
+    assert preview and preview != ATTR
+    done = False
+    for _ in range(3):
+        done = session.step(0.02)
+        session.update_preview()
+        assert me.color_attributes.active_color_name == preview
+        p = session.progress
+        assert 0.0 <= p.fraction <= 1.0 and p.unshot_fraction >= 0.0
+        assert "shots" in session.status_text()
+        if done:
+            break
+    assert preview in me.attributes
+    session.cancel()
+    for mesh in (floor.data, lamp.data):
+        assert_same_state(before[mesh.name], mesh_state(mesh))
+    assert session.state == "CANCELLED"
+    session.cancel()  # idempotent
+
+
+@needs_bake
+def test_session_finish_replaces_preview_with_final(addon):
+    from radiosity_addon.blender.session import BakeSession
+
+    scene, floor, _lamp = make_scene()
+    session = BakeSession.from_context(bpy.context)
+    session.start()
+    while not session.step(0.05):
+        session.update_preview()
+    summary = session.finish()
+    names = floor.data.attributes.keys()
+    assert ATTR in names and session.preview_name not in names
+    assert floor.data.color_attributes.active_color_name == ATTR
+    assert summary.objects >= 1 and summary.elements > 0 and summary.seconds > 0
+    assert "elements" in summary.message()
+
+
+@needs_bake
+def test_session_cancel_during_blocking_run(addon):
+    from radiosity_addon.blender.session import BakeSession
+    from radiosity_addon.core.errors import BakeCancelled
+
+    scene, floor, _lamp = make_scene()
+    before = mesh_state(floor.data)
+    session = BakeSession.from_context(bpy.context)
+    with pytest.raises(BakeCancelled):
+        session.run(lambda s: False, budget_seconds=0.01)
+    assert_same_state(before, mesh_state(floor.data))
+
+
+# --- Edit Mode --------------------------------------------------------------------------
+
+
+@needs_bake
+def test_bake_in_edit_mode_uses_edits_and_survives(addon):
+    import bmesh
+
+    scene, floor, _lamp = make_scene()
+    bpy.ops.object.mode_set(mode="EDIT")
+    bm = bmesh.from_edit_mesh(floor.data)
+    bm.verts.ensure_lookup_table()
+    for v in bm.verts:  # unflushed edit: the whole floor moves 0.5 m up
+        v.co.z += 0.5
+    bmesh.update_edit_mesh(floor.data)
+    assert floor.mode == "EDIT"
+
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert floor.mode == "EDIT" and bpy.context.mode == "EDIT_MESH"
+    bpy.ops.object.mode_set(mode="OBJECT")  # leaving Edit Mode must keep the attribute
+    assert ATTR in floor.data.color_attributes
+    assert len(floor.data.color_attributes[ATTR].data) == len(floor.data.loops)
+    z = np.empty(len(floor.data.vertices) * 3)
+    floor.data.vertices.foreach_get("co", z)
+    assert np.allclose(z.reshape(-1, 3)[:, 2], 0.5)  # the edit itself was kept
+    assert floor_colors(floor)[:, :3].max() > 0
+
+
+@needs_bake
+def test_session_cancel_in_edit_mode_returns_to_edit_mode(addon):
+    from radiosity_addon.blender.session import BakeSession
+
+    scene, floor, _lamp = make_scene()
+    before = mesh_state(floor.data)
+    bpy.ops.object.mode_set(mode="EDIT")
+    session = BakeSession.from_context(bpy.context)
+    session.start()
+    assert floor.mode == "OBJECT"  # baking happens on the flushed mesh
+    session.step(0.02)
+    session.update_preview()
+    session.cancel()
+    assert floor.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert_same_state(before, mesh_state(floor.data))
