@@ -41,19 +41,19 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.print_usage(sys.stderr)
-        raise _UsageError(f"{self.prog}: error: {message}")
+        raise UsageError(f"{self.prog}: error: {message}")
 
     def exit(self, status=0, message=None):
         if message:
             sys.stderr.write(message)
-        raise _ParserExit(status)
+        raise ParserExit(status)
 
 
-class _UsageError(Exception):
+class UsageError(Exception):
     pass
 
 
-class _ParserExit(Exception):
+class ParserExit(Exception):
     def __init__(self, status):
         super().__init__(status)
         self.status = status
@@ -159,6 +159,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 def build_parser(prog: str = NAME) -> argparse.ArgumentParser:
     parser = _Parser(
         prog=prog,
+        usage="%(prog)s [options] [INPUT.blend ...]",
         description="Bake radiosity (diffuse global illumination) into .blend files.",
         epilog="Settings not given here come from each file's Radiosity panel.",
     )
@@ -422,11 +423,11 @@ def main(argv=None, prog: str = NAME) -> int:
     """Parse ``argv`` and bake. Never raises; errors become stderr lines and exit codes."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        ns = build_parser(prog).parse_args(argv)
-    except _UsageError as exc:
+        ns = build_parser(prog).parse_intermixed_args(argv)
+    except UsageError as exc:
         sys.stderr.write(f"{exc}\n")
         return EXIT_USAGE
-    except _ParserExit as exc:
+    except ParserExit as exc:
         return exc.status
     return run_namespace(ns)
 

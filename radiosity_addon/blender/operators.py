@@ -226,7 +226,10 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
             )
             guard.leave()
             removed = attributes.clear_bake(objects, name)
-            removed += _remove_copies(props.copies_collection.strip())
+            coll = bpy.data.collections.get(props.copies_collection.strip())
+            if (removed and coll is not None and coll.library is None and not coll.objects
+                    and not coll.children):
+                bpy.data.collections.remove(coll)  # the bake made it; now it is empty
         except Exception as exc:  # noqa: BLE001
             guard.restore()
             self.report({"ERROR"}, _format_error(exc))
@@ -238,26 +241,6 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         self.report({"INFO"}, f"Cleared radiosity bake ({removed} item"
                     f"{'s' if removed != 1 else ''})")
         return {"FINISHED"}
-
-
-def _remove_copies(collection_name: str) -> int:
-    """Remove baked copies (objects marked as not receiving the bake in the copies
-    collection) and their meshes. Returns how many objects went."""
-    coll = bpy.data.collections.get(collection_name) if collection_name else None
-    if coll is None or coll.library is not None:
-        return 0
-    removed = 0
-    for obj in list(coll.objects):
-        settings = getattr(obj, "radiosity", None)
-        if settings is not None and not settings.receives_bake and not settings.casts_shadows:
-            mesh = obj.data if obj.type == "MESH" else None
-            bpy.data.objects.remove(obj)
-            if mesh is not None and mesh.users == 0:
-                bpy.data.meshes.remove(mesh)
-            removed += 1
-    if not coll.objects and not coll.children:
-        bpy.data.collections.remove(coll)
-    return removed
 
 
 CLASSES = (RADIOSITY_OT_bake, RADIOSITY_OT_clear)

@@ -155,6 +155,7 @@ class RADIOSITY_PT_object(bpy.types.Panel):
         if context.object.type != "LIGHT":
             col.prop(settings, "casts_shadows")
             col.prop(settings, "receives_bake")
+            col.prop(settings, "two_sided")
 
 
 CLASSES = tuple(

@@ -238,23 +238,35 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
 
 
 class RadiosityObjectSettings(bpy.types.PropertyGroup):
-    """How one object takes part in the bake."""
+    """How one object takes part in the bake (read by ``extract.object_flag``)."""
 
     contributes_light: BoolProperty(
-        name="Contributes Light",
-        description="Emissive materials of this object light the scene (and lamps, for a "
-        "light object)",
+        name="Bounces Light",
+        description="Light reflected by this object brightens the others. Off: light that "
+        "reaches it stops there (its own emission still counts)",
         default=True,
     )
     casts_shadows: BoolProperty(
         name="Casts Shadows",
-        description="The object blocks and bounces light for the others",
+        description="The object blocks light for the others",
         default=True,
     )
     receives_bake: BoolProperty(
         name="Receives Bake",
-        description="The object gets baked colors (when it is in the bake scope)",
+        description="The object gets baked colors (when it is in the bake scope). Off: it "
+        "only takes part as a light source or blocker",
         default=True,
+    )
+    two_sided: EnumProperty(
+        name="Two-Sided",
+        description="Whether the back of the faces reflects light too",
+        items=(
+            ("AUTO", "Automatic", "Open meshes (planes, leaves) are two-sided, closed ones "
+             "are not"),
+            ("ON", "Two-Sided", "Both sides of every face reflect and receive light"),
+            ("OFF", "Front Only", "Only the front side (where the normal points) takes part"),
+        ),
+        default="AUTO",
     )
 
 

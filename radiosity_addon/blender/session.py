@@ -18,6 +18,7 @@ arrive as :class:`core.errors.BakeInputError` whose message is meant for an arti
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field
 
@@ -45,6 +46,11 @@ class BakeOptions:
     include_world: bool = True
     copies_collection: str = DEFAULT_COPIES_COLLECTION
     preview_material: bool = True
+
+    @property
+    def exposure_factor(self) -> float:
+        """``exposure`` is in stops; the writers take a linear factor."""
+        return 2.0 ** self.exposure
 
     @classmethod
     def from_props(cls, props) -> BakeOptions:
@@ -97,22 +103,99 @@ def _blender():
     return scope, extract, attributes
 
 
+def _receiving_targets(extraction) -> list:
+    fn = getattr(extraction, "receiving_targets", None)
+    if fn is not None:
+        return list(fn())
+    return [t for t in extraction.targets if getattr(t, "receives", True)]
+
+
+def _resolve(value):
+    """Target fields may be ID references or resolver methods (``Target.object()``)."""
+    return value() if callable(value) else value
+
+
 def _target_objects(extraction) -> list:
     """Objects that receive the bake, from an Extraction."""
     out = []
-    for t in extraction.targets:
-        obj = t if isinstance(t, bpy.types.Object) else getattr(t, "object", None)
+    for t in _receiving_targets(extraction):
+        obj = t if isinstance(t, bpy.types.Object) else _resolve(getattr(t, "object", None))
         if obj is not None and obj not in out:
             out.append(obj)
     return out
 
 
-def _unique_meshes(objects) -> list:
+def _target_meshes(extraction) -> list:
+    """Original meshes a bake may write into (targets stored in place)."""
     meshes = []
-    for obj in objects:
-        if obj.type == "MESH" and obj.data not in meshes:
-            meshes.append(obj.data)
+    for t in _receiving_targets(extraction):
+        if isinstance(t, bpy.types.Object):
+            mesh = t.data if t.type == "MESH" else None
+        elif getattr(t, "needs_copy", False):
+            continue
+        else:
+            mesh = _resolve(getattr(t, "mesh", None))
+            if mesh is None:
+                obj = _resolve(getattr(t, "object", None))
+                mesh = obj.data if obj is not None and obj.type == "MESH" else None
+        if mesh is not None and mesh not in meshes:
+            meshes.append(mesh)
     return meshes
+
+
+def _accepts(fn, name: str) -> bool:
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _tags():
+    from . import attributes
+
+    return (getattr(attributes, "COPY_TAG", "radiosity_bake_copy"),
+            getattr(attributes, "HIDDEN_TAG", "radiosity_hidden_by"),
+            getattr(attributes, "PREV_HIDE_TAG", "radiosity_prev_hide"),
+            getattr(attributes, "SOURCE_TAG", "radiosity_source"))
+
+
+def _is_copy(obj) -> bool:
+    return obj.get(_tags()[0]) is not None
+
+
+class _HiddenOriginals:
+    """Objects hidden by an earlier Baked Copies bake, made visible again for the
+    duration of the extraction and hidden again right after (nothing else changes)."""
+
+    def __init__(self, view_layer):
+        _copy_tag, hidden_tag, prev_tag, _source_tag = _tags()
+        self.saved = []
+        self.view_layer = view_layer
+        self.prev_tag = prev_tag
+        self.candidates = [o for o in view_layer.objects if o.get(hidden_tag) is not None]
+
+    def show(self) -> None:
+        for obj in self.candidates:
+            prev = obj.get(self.prev_tag)
+            want = (bool(prev[0]), bool(prev[1])) if prev is not None and len(prev) == 2 else (
+                False, False)
+            now = (obj.hide_viewport, obj.hide_render)
+            if now != want:
+                self.saved.append((obj, now))
+                obj.hide_viewport, obj.hide_render = want
+        if self.saved:
+            self.view_layer.update()
+
+    def restore(self) -> None:
+        if not self.saved:
+            return
+        for obj, (hide_viewport, hide_render) in self.saved:
+            try:
+                obj.hide_viewport, obj.hide_render = hide_viewport, hide_render
+            except ReferenceError:
+                pass
+        self.saved = []
+        self.view_layer.update()
 
 
 class _EditModeGuard:
@@ -205,11 +288,14 @@ class BakeSession:
             raise BakeInputError("Choose a collection to bake, or change Bake to Visible")
         self._started_at = time.perf_counter()
         self._edit = _EditModeGuard(self.view_layer)
+        hidden = _HiddenOriginals(self.view_layer)
         try:
-            objects = scope_mod.collect_objects(
-                self.scene, self.view_layer, opts.scope, collection=opts.collection
-            )
-            if not objects:
+            # Originals that an earlier "Baked Copies" bake hid are the real scene: show
+            # them to the collection and extraction for a moment, and leave every baked
+            # copy out of the light simulation.
+            hidden.show()
+            objects, receivers = self._collect(scope_mod)
+            if not receivers:
                 raise BakeInputError(
                     "Nothing to bake: no visible mesh in the bake scope receives the bake"
                 )
@@ -217,10 +303,17 @@ class BakeSession:
             self._edit.leave()
             depsgraph = self.view_layer.depsgraph
             depsgraph.update()
+            kwargs = {}
+            if receivers is not objects and _accepts(extract_mod.extract_scene, "receivers"):
+                kwargs["receivers"] = receivers
+            elif receivers is not objects:
+                objects = receivers  # older extractor: the scope is the whole scene
             extraction = extract_mod.extract_scene(
                 depsgraph, objects,
                 include_lights=opts.include_lights, include_world=opts.include_world,
+                **kwargs,
             )
+            hidden.restore()
             targets = _target_objects(extraction)
             if not targets:
                 raise BakeInputError(
@@ -228,11 +321,12 @@ class BakeSession:
                 )
             job = BakeJob(extraction.scene, self.settings)
         except BaseException:
+            hidden.restore()
             self._edit.restore()
             raise
         self.extraction = extraction
         self.targets = targets
-        self.meshes = _unique_meshes(targets)
+        self.meshes = _target_meshes(extraction)
         self._attr_states = {m.name: viewport.MeshAttributeState.take(m) for m in self.meshes}
         self.preview_name = self._free_preview_name()
         if self.show_in_viewport:
@@ -272,7 +366,7 @@ class BakeSession:
         corners = self.job.preview_corners()
         attributes.write_corner_colors(
             self.extraction, corners, name=self.preview_name, data_type="FLOAT_COLOR",
-            exposure=self.options.exposure,
+            exposure=self.options.exposure_factor, warnings=[],  # warned once, at the end
         )
         for mesh in self.meshes:
             viewport.set_active_color(mesh, self.preview_name, render=False)
@@ -305,6 +399,8 @@ class BakeSession:
         self._require("RUNNING")
         _scope, _extract, attributes = _blender()
         opts = self.options
+        name = opts.attribute_name
+        warnings = list(getattr(self.extraction, "warnings", []) or [])
         try:
             result = self.job.result()
             self._remove_preview()
@@ -312,24 +408,46 @@ class BakeSession:
                 self._attr_states[mesh.name].restore(mesh)
             if opts.output_mode == "COPIES":
                 copies = attributes.write_baked_copies(
-                    self.extraction, result, name=opts.attribute_name,
-                    collection_name=opts.copies_collection,
+                    self.extraction, result, name=name,
+                    collection_name=opts.copies_collection, exposure=opts.exposure_factor,
+                    scene=self.scene, warnings=warnings,
                 )
-                for obj in copies:
-                    self._exclude_from_bakes(obj)
-                    if obj.type == "MESH":
-                        viewport.set_active_color(obj.data, opts.attribute_name)
-                if opts.preview_material:
-                    viewport.assign_preview_material(copies, opts.attribute_name)
                 written = [o.name for o in copies]
             else:
+                # Copies of an earlier Baked Copies bake of these objects go: the
+                # attribute on the originals replaces them (and they are shown again).
+                copy_tag, _hidden, _prev, source_tag = _tags()
+                sources = {t.name for t in self.targets}
+                old = [o for o in bpy.data.objects
+                       if o.get(copy_tag) == name and o.get(source_tag) in sources]
+                if old:
+                    attributes.clear_bake(old, name)
+                in_place_warnings = []
                 written = list(attributes.write_corner_colors(
-                    self.extraction, result.corner_radiance, name=opts.attribute_name,
-                    data_type=opts.data_type, exposure=opts.exposure,
+                    self.extraction, result.corner_radiance, name=name,
+                    data_type=opts.data_type, exposure=opts.exposure_factor,
+                    warnings=in_place_warnings,
                 ))
+                # Instances, topology-changing modifiers, shared meshes: baked copies.
+                copies = []
+                if any(t.receives and getattr(t, "needs_copy", False)
+                       for t in self.extraction.targets):
+                    copies = attributes.write_baked_copies(
+                        self.extraction, result, name=name,
+                        collection_name=opts.copies_collection,
+                        exposure=opts.exposure_factor, only_needs_copy=True,
+                        scene=self.scene, warnings=warnings,
+                    )
+                    in_place_warnings = [w for w in in_place_warnings
+                                         if "needs a baked copy" not in w]
+                    written += [o.name for o in copies]
+                warnings += in_place_warnings
                 for mesh in self.meshes:
-                    viewport.set_active_color(mesh, opts.attribute_name)
-                    mesh.update()
+                    if mesh.color_attributes.get(name) is not None:
+                        viewport.set_active_color(mesh, name)
+                        mesh.update()
+            if copies and opts.preview_material:
+                viewport.assign_preview_material(copies, name)
         except BaseException:
             self.cancel()
             raise
@@ -348,7 +466,7 @@ class BakeSession:
             output_mode=opts.output_mode,
             attribute_name=opts.attribute_name,
             written=written,
-            warnings=list(getattr(self.extraction, "warnings", []) or []),
+            warnings=warnings,
         )
 
     def run(self, progress_callback=None, budget_seconds: float = 0.25) -> BakeSummary:
@@ -372,6 +490,23 @@ class BakeSession:
     def _require(self, state: str) -> None:
         if self.state != state:
             raise RuntimeError(f"bake session is {self.state}, expected {state}")
+
+    def _collect(self, scope_mod):
+        """(objects in the light simulation, objects that receive the bake). Selected and
+        Collection scopes bake only those objects, but in the light of the whole visible
+        scene: the rest still casts shadows and bounces light. Baked copies are never
+        part of a bake (their originals are)."""
+        opts = self.options
+        receivers = [o for o in scope_mod.collect_objects(
+            self.scene, self.view_layer, opts.scope, collection=opts.collection
+        ) if not _is_copy(o)]
+        if opts.scope == "VISIBLE":
+            return receivers, receivers
+        objects = [o for o in scope_mod.collect_objects(self.scene, self.view_layer, "VISIBLE")
+                   if not _is_copy(o)]
+        seen = {o.session_uid for o in objects}
+        objects += [o for o in receivers if o.session_uid not in seen]
+        return objects, receivers
 
     def _close_job(self) -> None:
         close = getattr(self.job, "close", None)
@@ -403,12 +538,3 @@ class BakeSession:
             if attr is not None:
                 mesh.attributes.remove(attr)
                 mesh.update()
-
-    @staticmethod
-    def _exclude_from_bakes(obj) -> None:
-        """Baked copies show light already; they must not receive, block or emit again."""
-        settings = getattr(obj, "radiosity", None)
-        if settings is not None:
-            settings.receives_bake = False
-            settings.casts_shadows = False
-            settings.contributes_light = False

@@ -1,0 +1,305 @@
+"""Command line: ``python -m radiosity_addon bake ...`` in a subprocess (bpy as a module),
+and the ``blender -c radiosity_bake`` callback in-process."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("bpy")
+
+REPO = Path(__file__).resolve().parent.parent
+TIMEOUT = 300
+FAST = ["--hemicube-resolution", "16", "--light-samples", "8", "--gather-rays", "16",
+        "--max-element-size", "0.5", "--refinement-passes", "0"]
+
+
+def _have(module: str, name: str | None = None) -> bool:
+    try:
+        mod = importlib.import_module(module)
+    except ImportError:
+        return False
+    return name is None or hasattr(mod, name)
+
+
+HAVE_BAKE = _have("radiosity_addon.core.job", "BakeJob") and all(
+    _have(f"radiosity_addon.blender.{m}") for m in ("scope", "extract", "attributes")
+)
+needs_bake = pytest.mark.skipif(
+    not HAVE_BAKE, reason="core.job.BakeJob or blender.{scope,extract,attributes} missing"
+)
+
+# Builds test scenes with plain bpy (no add-on): python SCRIPT OUT.blend KIND
+SCENE_SCRIPT = textwrap.dedent('''
+    import math, sys
+    import bpy
+    out, kind = sys.argv[1], sys.argv[2]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (0, 0, 0)
+    if kind != "empty":
+        bpy.ops.mesh.primitive_grid_add(x_subdivisions=4, y_subdivisions=4, size=4)
+        floor = bpy.context.object
+        floor.name = "Floor"
+    if kind == "lit":
+        bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5),
+                                         rotation=(math.pi, 0, 0))
+        lamp = bpy.context.object
+        lamp.name = "Emitter"
+        mat = bpy.data.materials.new("Light")
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        nt = mat.node_tree
+        nt.nodes.clear()
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.inputs["Strength"].default_value = 10.0
+        o = nt.nodes.new("ShaderNodeOutputMaterial")
+        nt.links.new(em.outputs["Emission"], o.inputs["Surface"])
+        lamp.data.materials.append(mat)
+    if kind == "empty":
+        light = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+        scene.collection.objects.link(light)
+    bpy.ops.wm.save_as_mainfile(filepath=out)
+''')
+
+# Reads an output file back: prints the color attributes of Floor.
+CHECK_SCRIPT = textwrap.dedent('''
+    import sys
+    import bpy
+    bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+    me = bpy.data.objects["Floor"].data
+    print("ATTRS", sorted(me.color_attributes.keys()))
+    print("ACTIVE", me.color_attributes.active_color_name)
+''')
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env.pop("RADIOSITY_DEBUG", None)
+    return env
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "radiosity_addon", *map(str, args)],
+        capture_output=True, text=True, timeout=TIMEOUT, env=_env(), cwd=cwd or REPO,
+    )
+
+
+def run_py(script: str, *args):
+    return subprocess.run(
+        [sys.executable, "-c", script, *map(str, args)],
+        capture_output=True, text=True, timeout=TIMEOUT, env=_env(), cwd=REPO,
+    )
+
+
+@pytest.fixture(scope="module")
+def blends(tmp_path_factory):
+    """{kind: path} of freshly built test files (never modified by the tests)."""
+    d = tmp_path_factory.mktemp("blends")
+    paths = {}
+    for kind in ("lit", "dark", "empty"):
+        p = d / f"{kind}.blend"
+        proc = run_py(SCENE_SCRIPT, p, kind)
+        assert proc.returncode == 0 and p.is_file(), proc.stderr
+        paths[kind] = p
+    return paths
+
+
+def digest(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def assert_clean_error(proc, *needles, code=None):
+    assert proc.returncode != 0, proc.stdout + proc.stderr
+    if code is not None:
+        assert proc.returncode == code
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout, proc.stderr
+    for needle in needles:
+        assert needle.lower() in proc.stderr.lower(), proc.stderr
+
+
+# --- usage errors (fast, no bake) -------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    proc = run_cli("bake", tmp_path / "nope.blend", "-o", tmp_path / "out.blend")
+    assert_clean_error(proc, "nope.blend", "no such file", code=1)
+    assert not (tmp_path / "out.blend").exists()
+
+
+def test_not_a_blend_file(tmp_path):
+    for name in ("notes.txt", "fake.blend"):
+        p = tmp_path / name
+        p.write_text("hello, not a blend file\n")
+        proc = run_cli("bake", p, "-o", tmp_path / "out.blend")
+        assert_clean_error(proc, "not a .blend file", code=1)
+    d = tmp_path / "dir.blend"
+    d.mkdir()
+    assert_clean_error(run_cli("bake", d, "-o", tmp_path / "o.blend"), "directory")
+
+
+def test_unknown_option_and_bad_values(blends):
+    proc = run_cli("bake", blends["lit"], "--no-such-option")
+    assert_clean_error(proc, "unrecognized arguments", "--no-such-option", code=2)
+    proc = run_cli("bake", blends["lit"], "--gather-rays", "many")
+    assert_clean_error(proc, "--gather-rays", code=2)
+    proc = run_cli("bake", blends["lit"], "--mode", "sideways")
+    assert_clean_error(proc, "--mode", code=2)
+    assert_clean_error(run_cli("frobnicate"), "unknown command", code=2)
+    assert_clean_error(run_cli(), code=2)
+
+
+def test_help():
+    proc = run_cli("bake", "--help")
+    assert proc.returncode == 0, proc.stderr
+    for option in ("--output", "--overwrite", "--hemicube-resolution", "--gather-rays",
+                   "--mode", "--attribute-name", "--data-type", "--exposure", "--scope"):
+        assert option in proc.stdout
+    assert run_cli("--help").returncode == 0
+
+
+def test_refuses_to_overwrite_input(blends, tmp_path):
+    src = tmp_path / "scene.blend"
+    src.write_bytes(blends["lit"].read_bytes())
+    before = digest(src)
+    assert_clean_error(run_cli("bake", src, "-o", src), "overwrite", code=1)
+    assert_clean_error(run_cli("bake", src), "--output", code=1)  # no output given
+    assert_clean_error(run_cli("bake", src, "-o", tmp_path), "overwrite", code=1)  # same dir
+    assert digest(src) == before
+
+
+def test_unwritable_output(blends, tmp_path):
+    before = digest(blends["lit"])
+    proc = run_cli("bake", blends["lit"], "-o", tmp_path / "missing_dir" / "out.blend")
+    assert_clean_error(proc, "does not exist", code=1)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    proc = run_cli("bake", blends["lit"], "-o", blocker / "out.blend")
+    assert_clean_error(proc, "cannot write", code=1)
+    proc = run_cli("bake", blends["lit"], "-o", "/proc/radiosity_out.blend")  # read-only fs
+    assert_clean_error(proc, "cannot write", code=1)
+    proc = run_cli("bake", blends["lit"], "-o", tmp_path / "out.txt")
+    assert_clean_error(proc, ".blend", code=1)
+    proc = run_cli("bake", blends["lit"], blends["dark"], "-o", tmp_path / "one.blend")
+    assert_clean_error(proc, "directory", code=1)
+    assert digest(blends["lit"]) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # no temp files left
+
+
+def test_blender_command_callback_in_process(capsys):
+    """What ``blender -c radiosity_bake ...`` calls: returns codes, never raises."""
+    from radiosity_addon.blender import cli
+
+    assert cli.blender_command(["--definitely-not-an-option"]) == 2
+    assert "unrecognized arguments" in capsys.readouterr().err
+    assert cli.blender_command(["--help"]) == 0
+    assert "blender -c radiosity_bake" in capsys.readouterr().out
+    assert cli.blender_command(["/no/such/file.blend", "-o", "/tmp/x.blend"]) == 1
+    assert "no such file" in capsys.readouterr().err
+
+
+# --- baking -----------------------------------------------------------------------------
+
+
+@needs_bake
+def test_bake_writes_output_and_keeps_input(blends, tmp_path):
+    before = digest(blends["lit"])
+    out = tmp_path / "baked.blend"
+    proc = run_cli("bake", blends["lit"], "-o", out, *FAST)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert out.is_file() and out.stat().st_size > 0
+    assert digest(blends["lit"]) == before
+    lines = proc.stdout.splitlines()
+    assert any("shots" in line and "unshot" in line for line in lines), proc.stdout  # progress
+    assert any("saved" in line for line in lines)
+    assert [p.name for p in tmp_path.iterdir()] == ["baked.blend"]  # temp file moved in place
+    check = run_py(CHECK_SCRIPT, out)
+    assert "ATTRS ['RadiosityBake']" in check.stdout, check.stdout + check.stderr
+    assert "ACTIVE RadiosityBake" in check.stdout
+
+
+@needs_bake
+def test_bake_options_and_overwrite_in_place(blends, tmp_path):
+    src = tmp_path / "scene.blend"
+    src.write_bytes(blends["lit"].read_bytes())
+    proc = run_cli("bake", src, "--overwrite", "--attribute-name", "GI", "--data-type",
+                   "byte", "--exposure", "1", "-q", *FAST)
+    assert proc.returncode == 0, proc.stderr
+    assert "unshot" not in proc.stdout  # --quiet: no progress lines
+    check = run_py(CHECK_SCRIPT, src)
+    assert "ATTRS ['GI']" in check.stdout, check.stdout + check.stderr
+    assert not list(tmp_path.glob("*.blend1"))
+
+
+@needs_bake
+def test_batch_into_directory(blends, tmp_path):
+    a, b = tmp_path / "a.blend", tmp_path / "b.blend"
+    a.write_bytes(blends["lit"].read_bytes())
+    b.write_bytes(blends["lit"].read_bytes())
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    proc = run_cli("bake", a, b, "-o", outdir, *FAST)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in outdir.iterdir()) == ["a.blend", "b.blend"]
+    assert "[1/2]" in proc.stdout and "[2/2]" in proc.stdout
+
+
+@needs_bake
+def test_no_light_is_an_error(blends, tmp_path):
+    before = digest(blends["dark"])
+    out = tmp_path / "out.blend"
+    proc = run_cli("bake", blends["dark"], "-o", out, "--no-world", *FAST)
+    assert_clean_error(proc, "error", code=1)
+    assert not out.exists() and digest(blends["dark"]) == before
+
+
+@needs_bake
+def test_nothing_to_bake_is_an_error(blends, tmp_path):
+    out = tmp_path / "out.blend"
+    proc = run_cli("bake", blends["empty"], "-o", out, *FAST)
+    assert_clean_error(proc, "nothing to bake", code=1)
+    assert not out.exists()
+
+
+@needs_bake
+def test_batch_continues_after_a_failing_file(blends, tmp_path):
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    proc = run_cli("bake", blends["empty"], blends["lit"], "-o", outdir, *FAST)
+    assert_clean_error(proc, "nothing to bake", "1 of 2", code=1)
+    assert sorted(p.name for p in outdir.iterdir()) == ["lit.blend"]
+
+
+@needs_bake
+def test_open_file_mode_like_blender_b_file_c(blends, tmp_path):
+    """``blender -b scene.blend -c radiosity_bake -o out.blend``: no input argument, the
+    open file is baked."""
+    script = textwrap.dedent(f'''
+        import sys
+        sys.path.insert(0, {str(REPO)!r})
+        import bpy, radiosity_addon
+        radiosity_addon.register()
+        from radiosity_addon.blender import cli
+        bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+        code = cli.blender_command(["-o", sys.argv[2], *sys.argv[3:]])
+        missing = cli.blender_command(["-q", *sys.argv[3:]])  # neither -o nor --overwrite
+        radiosity_addon.unregister()
+        print("CODES", code, missing)
+    ''')
+    out = tmp_path / "open.blend"
+    before = digest(blends["lit"])
+    proc = run_py(script, blends["lit"], out, *FAST)
+    assert "CODES 0 1" in proc.stdout, proc.stdout + proc.stderr
+    assert out.is_file() and digest(blends["lit"]) == before
+    assert "--output" in proc.stderr
