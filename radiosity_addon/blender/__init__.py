@@ -1,0 +1,1 @@
+"""Blender translation layer: scene extraction, material/light conversion, attribute writing."""
