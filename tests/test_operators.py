@@ -385,3 +385,210 @@ def test_session_cancel_in_edit_mode_returns_to_edit_mode(addon):
     assert floor.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
     assert_same_state(before, mesh_state(floor.data))
+
+
+# --- output modes, scope, re-baking -----------------------------------------------------
+
+
+@needs_bake
+def test_baked_copies_then_rebake_then_clear(addon):
+    scene, floor, lamp = make_scene(output_mode="COPIES")
+    floor_state = mesh_state(floor.data)
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    coll = bpy.data.collections[scene.radiosity.copies_collection]
+    copies = list(coll.objects)
+    assert copies and all(ATTR in o.data.color_attributes for o in copies)
+    assert_same_state(floor_state, mesh_state(floor.data))  # originals untouched...
+    assert floor.hide_viewport  # ...but hidden behind their copies
+    mat = copies[0].data.materials[0]
+    assert mat.name.startswith("RadiosityBake Preview")  # emission preview material
+
+    # Baking again uses the originals (not the copies) and replaces the copies.
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    again = list(bpy.data.collections[scene.radiosity.copies_collection].objects)
+    assert len(again) == len(copies)
+    assert {o.get("radiosity_source") for o in again} == {"Floor", "Emitter"}  # no copies
+    assert len([o for o in bpy.data.objects if o.get("radiosity_bake_copy")]) == len(copies)
+
+    # An attribute bake replaces the copies and shows the originals again.
+    scene.radiosity.output_mode = "ATTRIBUTE"
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert not floor.hide_viewport
+    assert ATTR in floor.data.color_attributes
+    assert not [o for o in bpy.data.objects if o.get("radiosity_bake_copy")]
+
+    scene.radiosity.output_mode = "COPIES"
+    bpy.ops.radiosity.bake()
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert not [o for o in bpy.data.objects if o.get("radiosity_bake_copy")]
+    assert not floor.hide_viewport and not floor.hide_render
+
+
+@needs_bake
+def test_selected_scope_bakes_only_selection_in_the_light_of_the_scene(addon):
+    scene, floor, lamp = make_scene()
+    # A blocker between the lamp and the floor's centre; not selected, so not baked,
+    # but it must still cast its shadow.
+    bpy.ops.mesh.primitive_plane_add(size=0.6, location=(0, 0, 0.75))
+    blocker = bpy.context.object
+    blocker.name = "Blocker"
+    bpy.ops.object.select_all(action="DESELECT")
+    floor.select_set(True)
+    bpy.context.view_layer.objects.active = floor
+    scene.radiosity.scope = "SELECTED"
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert ATTR in floor.data.color_attributes
+    assert ATTR not in blocker.data.color_attributes
+    assert ATTR not in lamp.data.color_attributes
+    # The floor straight under the blocker is darker than the floor beside it.
+    me = floor.data
+    co = np.empty(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    loop_v = np.empty(len(me.loops), np.int64)
+    me.loops.foreach_get("vertex_index", loop_v)
+    r = np.linalg.norm(co[loop_v, :2], axis=1)
+    lum = floor_colors(floor)[:, :3].mean(axis=1)
+    centre, ring = lum[r < 0.1].mean(), lum[(r > 0.6) & (r < 0.8)].mean()
+    assert centre < ring
+
+
+@needs_bake
+def test_exposure_is_in_stops(addon):
+    scene, floor, _lamp = make_scene()
+    bpy.ops.radiosity.bake()
+    base = floor_colors(floor)[:, :3].copy()
+    scene.radiosity.exposure = 1.0
+    bpy.ops.radiosity.bake()
+    np.testing.assert_allclose(floor_colors(floor)[:, :3], 2.0 * base, rtol=1e-4, atol=1e-6)
+
+
+# --- the real interactive operator in Blender 4.3.2 (Xvfb) -------------------------------
+
+MODAL_SCRIPT = r'''
+import json, math, os, sys, time
+repo, out, scenario = sys.argv[sys.argv.index("--") + 1:][:3]
+sys.path.insert(0, repo)
+import bpy
+import radiosity_addon
+radiosity_addon.register()
+from radiosity_addon.blender.operators import RADIOSITY_OT_bake
+
+bpy.context.preferences.view.show_splash = False
+for o in list(bpy.data.objects):
+    bpy.data.objects.remove(o)
+scene = bpy.context.scene
+scene.world.color = (0, 0, 0)
+bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=4)
+floor = bpy.context.object
+bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
+lamp = bpy.context.object
+mat = bpy.data.materials.new("Light")
+mat.use_nodes = True
+nt = mat.node_tree
+nt.nodes.clear()
+em = nt.nodes.new("ShaderNodeEmission")
+em.inputs["Strength"].default_value = 10
+o = nt.nodes.new("ShaderNodeOutputMaterial")
+nt.links.new(em.outputs[0], o.inputs[0])
+lamp.data.materials.append(mat)
+me = floor.data
+me.color_attributes.new("Paint", "BYTE_COLOR", "POINT")
+p = scene.radiosity
+if scenario == "cancel":  # slow enough to be cancelled mid-way
+    p.hemicube_resolution, p.gather_rays, p.light_samples = 128, 4096, 256
+    p.max_element_size, p.convergence = 0.05, 1e-6
+else:
+    p.hemicube_resolution, p.gather_rays, p.light_samples = 16, 16, 8
+    p.max_element_size = 0.25
+
+
+def view3d():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    return win, area, next(r for r in area.regions if r.type == "WINDOW")
+
+
+def state():
+    sh = view3d()[1].spaces.active.shading
+    return {"attrs": sorted(me.attributes.keys()),
+            "active_color": me.color_attributes.active_color_name,
+            "render": me.color_attributes.render_color_index,
+            "shading": [sh.type, sh.color_type, sh.light],
+            "running": RADIOSITY_OT_bake._running,
+            "status": bpy.context.workspace.name}
+
+
+log = {"events": []}
+t0 = [0.0]
+sent = [False]
+
+
+def start():
+    log["before"] = state()
+    win, area, region = view3d()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        log["invoke"] = sorted(bpy.ops.radiosity.bake("INVOKE_DEFAULT"))
+    log["after_invoke"] = state()
+    t0[0] = time.time()
+    bpy.app.timers.register(watch, first_interval=0.2)
+
+
+def watch():
+    s = state()
+    log["events"].append(s)
+    if scenario == "cancel" and not sent[0] and any(a.endswith("_preview") for a in s["attrs"]):
+        sent[0] = True
+        log["at_cancel"] = s
+        win = bpy.context.window_manager.windows[0]
+        win.event_simulate(type="ESC", value="PRESS")
+        win.event_simulate(type="ESC", value="RELEASE")
+        return 0.5
+    if not s["running"] or time.time() - t0[0] > 120:
+        log["final"] = s
+        with open(out, "w") as f:
+            json.dump(log, f)
+        bpy.ops.wm.quit_blender()
+        return None
+    return 0.2
+
+
+bpy.app.timers.register(start, first_interval=1.0)
+'''
+
+
+@pytest.mark.blender_binary
+@pytest.mark.parametrize("scenario", ["finish", "cancel"])
+def test_modal_bake_in_real_blender(blender43, tmp_path, scenario):
+    import json
+    import os
+    import subprocess
+
+    script = tmp_path / "modal.py"
+    script.write_text(MODAL_SCRIPT)
+    out = tmp_path / "log.json"
+    repo = str(__import__("pathlib").Path(__file__).resolve().parent.parent)
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.run(
+        [str(blender43), "--xvfb", "blender", "--factory-startup", "--enable-event-simulate",
+         "--python", str(script), "--", repo, str(out), scenario],
+        capture_output=True, text=True, timeout=300, env=env,
+    )
+    assert out.is_file(), proc.stdout[-3000:] + proc.stderr[-3000:]
+    log = json.loads(out.read_text())
+    before, final = log["before"], log["final"]
+    assert log["invoke"] == ["RUNNING_MODAL"]
+    assert log["after_invoke"]["running"]
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    if scenario == "finish":
+        assert "RadiosityBake" in final["attrs"]
+        assert not any(a.endswith("_preview") for a in final["attrs"])
+        assert final["active_color"] == "RadiosityBake"
+        assert final["shading"][1:] == ["VERTEX", "FLAT"] or final["shading"][1] == "ATTRIBUTE"
+        assert "Radiosity baked" in proc.stdout
+    else:
+        assert "at_cancel" in log, "no preview appeared before the bake ended"
+        assert log["at_cancel"]["active_color"].endswith("_preview")
+        for key in ("attrs", "active_color", "render", "shading"):
+            assert final[key] == before[key], key
+        assert not final["running"]
