@@ -303,3 +303,38 @@ def test_open_file_mode_like_blender_b_file_c(blends, tmp_path):
     assert "CODES 0 1" in proc.stdout, proc.stdout + proc.stderr
     assert out.is_file() and digest(blends["lit"]) == before
     assert "--output" in proc.stderr
+
+
+# --- the installed extension in the real Blender 4.3.2 ----------------------------------
+
+
+@pytest.mark.blender_binary
+def test_blender_c_radiosity_bake_with_installed_extension(blender43, extension_zip, tmp_path):
+    """``blender -c radiosity_bake IN -o OUT`` and ``blender -b IN -c radiosity_bake -o OUT``
+    with the extension installed from its zip (files saved by Blender 4.3.2)."""
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"), TMPDIR=str(tmp_path))
+    (tmp_path / "user").mkdir()
+
+    def blender(*args):
+        return subprocess.run([str(blender43), "blender", *map(str, args)], capture_output=True,
+                              text=True, timeout=TIMEOUT, env=env, cwd=tmp_path)
+
+    proc = blender("-b", "--factory-startup", "-c", "extension", "install-file", "-r",
+                   "user_default", "-e", extension_zip)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    src = tmp_path / "cornell_box.blend"
+    src.write_bytes((REPO / "sample_blends" / "cornell_box.blend").read_bytes())
+    before = digest(src)
+
+    proc = blender("-c", "radiosity_bake", src, "-o", tmp_path / "a.blend", *FAST)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Radiosity baked" in proc.stdout and "unshot" in proc.stdout
+    proc = blender("-b", src, "-c", "radiosity_bake", "-o", tmp_path / "b.blend", "-q", *FAST)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert (tmp_path / "a.blend").is_file() and (tmp_path / "b.blend").is_file()
+    assert digest(src) == before
+
+    proc = blender("-c", "radiosity_bake", "--no-such-option")
+    assert_clean_error(proc, "unrecognized arguments", code=2)
+    proc = blender("-c", "radiosity_bake", tmp_path / "missing.blend", "-o", tmp_path / "c.blend")
+    assert_clean_error(proc, "no such file", code=1)

@@ -481,6 +481,7 @@ scene = bpy.context.scene
 scene.world.color = (0, 0, 0)
 bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=4)
 floor = bpy.context.object
+floor_name = floor.name
 bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
 lamp = bpy.context.object
 mat = bpy.data.materials.new("Light")
@@ -494,6 +495,7 @@ nt.links.new(em.outputs[0], o.inputs[0])
 lamp.data.materials.append(mat)
 me = floor.data
 me.color_attributes.new("Paint", "BYTE_COLOR", "POINT")
+bpy.ops.ed.undo_push(message="scene built")
 p = scene.radiosity
 if scenario == "cancel":  # slow enough to be cancelled mid-way
     p.hemicube_resolution, p.gather_rays, p.light_samples = 128, 4096, 256
@@ -546,6 +548,13 @@ def watch():
         return 0.5
     if not s["running"] or time.time() - t0[0] > 120:
         log["final"] = s
+        if scenario == "finish":  # one undo step takes the whole bake back
+            win, area, region = view3d()
+            with bpy.context.temp_override(window=win, area=area, region=region):
+                bpy.ops.ed.undo()
+            global me
+            me = bpy.data.objects[floor_name].data
+            log["after_undo"] = state()
         with open(out, "w") as f:
             json.dump(log, f)
         bpy.ops.wm.quit_blender()
@@ -586,6 +595,9 @@ def test_modal_bake_in_real_blender(blender43, tmp_path, scenario):
         assert final["active_color"] == "RadiosityBake"
         assert final["shading"][1:] == ["VERTEX", "FLAT"] or final["shading"][1] == "ATTRIBUTE"
         assert "Radiosity baked" in proc.stdout
+        undone = log["after_undo"]
+        assert undone["attrs"] == before["attrs"], undone
+        assert undone["active_color"] == before["active_color"]
     else:
         assert "at_cancel" in log, "no preview appeared before the bake ended"
         assert log["at_cancel"]["active_color"].endswith("_preview")

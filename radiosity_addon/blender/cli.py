@@ -192,6 +192,15 @@ def check_blend_file(path: str) -> None:
         raise CliError(f"{path}: not a .blend file")
 
 
+def _blender_message(exc: BaseException) -> str:
+    """An operator's RuntimeError as one line ("Error: ..." prefixes dropped)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    text = lines[-1] if lines else type(exc).__name__
+    while text.startswith("Error:"):
+        text = text[len("Error:"):].strip()
+    return text
+
+
 def _same_file(a: str, b: str) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -306,7 +315,7 @@ def save_blend(path: str) -> None:
     except CliError:
         raise
     except (RuntimeError, OSError) as exc:
-        raise CliError(f"{path}: cannot save: {str(exc).strip()}") from None
+        raise CliError(f"{path}: cannot save: {_blender_message(exc)}") from None
     finally:
         for leftover in (tmp, tmp + "@"):
             if os.path.exists(leftover):
@@ -404,7 +413,7 @@ def run(ns) -> int:
                     bpy.ops.wm.open_mainfile(filepath=os.path.abspath(src), load_ui=True,
                                              use_scripts=False)
                 except RuntimeError as exc:
-                    raise CliError(f"{src}: cannot open: {str(exc).strip()}") from None
+                    raise CliError(f"{src}: cannot open: {_blender_message(exc)}") from None
             summary = bake_open_file(ns, label)
             for warning in summary.warnings:
                 sys.stderr.write(f"{NAME}: warning: {src}: {warning}\n")
