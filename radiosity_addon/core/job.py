@@ -1,8 +1,474 @@
-"""Bake job API (placeholder signatures; implementation lands with the solver)."""
-# BakeJob(scene: SceneInput, settings: BakeSettings)  -- validates, raises BakeInputError
-#   .step(budget_seconds: float) -> bool   advance the solve, True once finished
-#   .progress -> Progress                   shots, unshot fraction, elapsed, stage
-#   .preview_corners() -> (T,3,3) ndarray   partial solution + ambient term, cheap
-#   .result() -> BakeResult                 once finished
-# bake(scene, settings, progress=None) -> BakeResult
-#   progress(Progress) returning False cancels (raises BakeCancelled)
+"""The bake pipeline as a resumable job: mesh → refine → direct → shoot → gather.
+
+``BakeJob.step(budget)`` advances for about ``budget`` seconds and returns, so a Blender
+modal operator can run it on a timer and show ``preview_corners()`` between slices.
+Work happens in normalised coordinates (scene centred, diagonal 1) so that ray offsets
+and float32 ray casting behave the same for a 1 mm and a 10 km scene.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+
+import numpy as np
+
+from .direct import DirectLight, Emitters
+from .errors import BakeCancelled, BakeInputError
+from .geometry import luminance, normalize, triangle_areas_normals
+from .mesh import ElementMesh, build_elements, plane_groups, split
+from .raycast import RayEngine, make_engine
+from .scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
+from .settings import BakeResult, BakeSettings, Progress
+from .shooting import Shooter
+from .vertex import (
+    Gatherer,
+    corner_samples,
+    element_vertex_samples,
+    match_vertices,
+    vertex_average,
+)
+
+EPS = 1e-5  # ray offset, normalised units
+REFINE_LIGHT_SAMPLES = 16
+ELEMENT_LIGHT_SAMPLES = 16
+ELEMENT_GATHER_RAYS = 32
+BYTES_PER_ELEMENT = 1200  # measured peak of the pipeline per element, for the estimate
+
+
+def validate(scene: SceneInput) -> None:
+    """Refuse input the core cannot bake, with a message an artist can act on."""
+    v = np.asarray(scene.vertices, float)
+    t = np.asarray(scene.triangles)
+    if t.size == 0:
+        raise BakeInputError("Nothing to bake: the scene has no faces")
+    if v.ndim != 2 or v.shape[1] != 3 or t.ndim != 2 or t.shape[1] != 3:
+        raise BakeInputError("Vertices must be (V, 3) and triangles (T, 3)")
+    if not np.isfinite(v).all():
+        raise BakeInputError("The scene has vertices with non-finite (NaN or inf) coordinates")
+    if t.min() < 0 or t.max() >= len(v):
+        raise BakeInputError("A triangle refers to a vertex that does not exist")
+    m = len(scene.reflectance)
+    mat = np.asarray(scene.tri_material)
+    if len(mat) != len(t) or mat.min() < 0 or mat.max() >= m or len(scene.emission) != m:
+        raise BakeInputError("Every triangle needs a material with reflectance and emission")
+    for name, arr in (("reflectance", scene.reflectance), ("emission", scene.emission)):
+        if not np.isfinite(np.asarray(arr, float)).all():
+            raise BakeInputError(f"A material has a non-finite {name}")
+
+
+def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
+    """Scene moved and scaled to a unit diagonal; light intensities follow (I / s²)."""
+    v = np.asarray(scene.vertices, float)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    center = (lo + hi) / 2
+    scale = float(np.linalg.norm(hi - lo))
+    if not scale > 0:
+        raise BakeInputError("The scene has no extent: all vertices are at one point")
+
+    def pos(p):
+        return (np.asarray(p, float) - center) / scale
+
+    lights = []
+    for light in scene.lights:
+        if isinstance(light, PointLight):
+            lights.append(
+                replace(
+                    light,
+                    position=pos(light.position),
+                    intensity=np.asarray(light.intensity, float) / scale**2,
+                    radius=light.radius / scale,
+                )
+            )
+        elif isinstance(light, SpotLight):
+            lights.append(
+                replace(
+                    light,
+                    position=pos(light.position),
+                    intensity=np.asarray(light.intensity, float) / scale**2,
+                    radius=light.radius / scale,
+                )
+            )
+        elif isinstance(light, AreaLight):
+            lights.append(
+                replace(
+                    light,
+                    center=pos(light.center),
+                    size_u=light.size_u / scale,
+                    size_v=light.size_v / scale,
+                )
+            )
+        elif isinstance(light, SunLight):
+            lights.append(light)
+        else:
+            raise BakeInputError(f"Unknown light type {type(light).__name__}")
+    out = replace(scene, vertices=(v - center) / scale, lights=lights)
+    return out, center, scale
+
+
+class BakeJob:
+    """One bake. Construct (validates), call ``step`` until it returns True, then ``result``."""
+
+    def __init__(self, scene: SceneInput, settings: BakeSettings | None = None) -> None:
+        validate(scene)
+        self.settings = settings or BakeSettings()
+        self.input = scene
+        self.scene, self.center, self.scale = normalised(scene)
+        self.rng = np.random.default_rng(self.settings.seed)
+        self.t0 = time.perf_counter()
+        self.stage = "meshing"
+        self.fraction = 0.0
+        self.stats: dict = {}
+        self._result: BakeResult | None = None
+        self._prep_input()
+        self._estimate_memory()
+        self._it: Iterator[None] = self._run()
+        self.engine: RayEngine | None = None
+        self.shooter: Shooter | None = None
+
+    # -- public ------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self._result is not None
+
+    @property
+    def progress(self) -> Progress:
+        sh = self.shooter
+        unshot = 1.0
+        if sh is not None and sh.initial_power > 0:
+            unshot = sh.unshot_power() / sh.initial_power
+        if self.done:
+            unshot = self.stats.get("unshot_fraction", 0.0)
+        return Progress(
+            self.stage,
+            sh.shots if sh else 0,
+            float(unshot),
+            time.perf_counter() - self.t0,
+            self.fraction,
+        )
+
+    def step(self, budget: float = 0.1) -> bool:
+        end = time.perf_counter() + budget
+        while not self.done:
+            next(self._it, None)
+            if time.perf_counter() >= end:
+                break
+        return self.done
+
+    def result(self) -> BakeResult:
+        if self._result is None:
+            raise RuntimeError("the bake has not finished")
+        return self._result
+
+    def preview_corners(self) -> np.ndarray:
+        """Corner radiance of the partial solution with the ambient term (cheap)."""
+        if self.done:
+            return self._result.corner_radiance
+        s = self.samples
+        val = s.emission.copy()
+        if self.shooter is not None:
+            vr = vertex_average(self.mesh, self.shooter.L[:, 0])
+            amb = self.shooter.ambient()
+            has = self.sample_vertex >= 0
+            val[has] += vr[self.sample_vertex[has]]
+            val += s.reflectance * amb
+        return np.where(self.corner_sample[..., None] >= 0, val[self.corner_sample], 0.0)
+
+    def close(self) -> None:
+        if self.engine is not None:
+            self.engine.close()
+
+    # -- setup -------------------------------------------------------------------------
+    def _prep_input(self) -> None:
+        sc = self.scene
+        st = self.settings
+        self.tris = np.asarray(sc.triangles, np.int64)
+        corners = sc.vertices[self.tris]
+        area, normal = triangle_areas_normals(corners)
+        self.valid = area > 1e-14  # degenerate triangles get their vertices' values
+        flags = (
+            sc.tri_flags
+            if sc.tri_flags is not None
+            else np.full(len(self.tris), SceneInput.OCCLUDER | SceneInput.REFLECTS, np.uint8)
+        )
+        self.flags = np.asarray(flags, np.uint8)
+        self.rho_m = np.clip(np.asarray(sc.reflectance, float), 0.0, 0.999)
+        self.emit_m = np.maximum(np.asarray(sc.emission, float), 0.0)
+        mat = np.asarray(sc.tri_material, np.int64)
+        self.groups = plane_groups(corners, mat, self.flags)
+        has_light = self.emit_m[mat[self.valid]].max() > 0 if self.valid.any() else False
+        if not (has_light or sc.lights or np.max(sc.sky) > 0):
+            raise BakeInputError(
+                "Nothing emits light: add an emissive material, a light, or a world color"
+            )
+        if not self.valid.any():
+            raise BakeInputError("Nothing to bake: every face has zero area")
+        self.h = st.max_element_size / self.scale if st.max_element_size > 0 else 1.0 / 40
+        self.h_patch = st.max_patch_size / self.scale if st.max_patch_size > 0 else 4 * self.h
+        self.h_min = st.min_element_size / self.scale if st.min_element_size > 0 else self.h / 8
+        cn = sc.corner_normals
+        ok = np.nonzero(self.valid)[0]
+        self.samples, cs = corner_samples(
+            sc.vertices,
+            self.tris[ok],
+            normal[ok],
+            self.groups[ok],
+            mat[ok],
+            self.rho_m,
+            self.emit_m,
+            None if cn is None else np.asarray(cn, float)[ok],
+        )
+        # corners of zero-area faces take the value of a real corner at the same vertex
+        by_vertex = np.full(len(sc.vertices), -1, np.int64)
+        by_vertex[self.tris[ok].reshape(-1)] = cs.reshape(-1)
+        self.corner_sample = by_vertex[self.tris]
+        self.corner_sample[ok] = cs
+        self.tri_normal = normal
+        self.corners_in = corners
+        self.mat = mat
+
+    def _estimate_memory(self) -> None:
+        corners = self.corners_in[self.valid]
+        edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+        k = np.clip(np.ceil(edges / self.h), 1, 256)
+        estimate = int((k * k).sum())
+        self.stats["estimated_elements"] = estimate
+        if estimate > self.settings.element_budget:
+            need = estimate * BYTES_PER_ELEMENT / 2**30
+            raise BakeInputError(
+                f"The mesh would need about {estimate:,} elements (≈{need:.1f} GiB), over the "
+                f"element budget of {self.settings.element_budget:,}: raise the element size "
+                "or the budget"
+            )
+
+    # -- pipeline ----------------------------------------------------------------------
+    def _run(self) -> Iterator[None]:
+        st = self.settings
+        sel = np.nonzero(self.valid & (self.flags & SceneInput.OCCLUDER > 0))[0]
+        self._sel = sel
+        mesh = build_elements(self.corners_in[sel], self.groups[sel], self.h, self.h_patch)
+        yield
+        self.stage = "refining"
+        for _ in range(max(st.refinement_passes, 0)):
+            mesh, changed = yield from self._refine(mesh)
+            if not changed:
+                break
+        self._set_mesh(mesh)
+        yield
+        self.stage = "direct"
+        yield from self._element_direct()
+        self.stage = "shooting"
+        sh = self.shooter
+        rays = 0
+        t_shoot = time.perf_counter()
+        while True:
+            if sh.initial_power <= 0 or sh.unshot_power() <= st.convergence * sh.initial_power:
+                break
+            if st.max_shots and sh.shots >= st.max_shots:
+                break
+            if st.time_limit and time.perf_counter() - self.t0 > st.time_limit:
+                break
+            n = sh.shoot_batch()
+            if n == 0:
+                break
+            rays += n
+            frac = sh.unshot_power() / sh.initial_power
+            self.fraction = 0.2 + 0.5 * min(1.0, np.log(max(frac, 1e-12)) / np.log(st.convergence))
+            yield
+        self.stats["shooting_seconds"] = time.perf_counter() - t_shoot
+        self.stats["shooting_rays"] = rays
+        self.stats["unshot_fraction"] = (
+            sh.unshot_power() / sh.initial_power if sh.initial_power > 0 else 0.0
+        )
+        self.stage = "gathering"
+        yield from self._final()
+        self.stage = "done"
+        self.fraction = 1.0
+
+    def _element_props(self, mesh: ElementMesh):
+        src = self._sel[mesh.source]
+        return self.rho_m[self.mat[src]], self.emit_m[self.mat[src]], self.flags[src]
+
+    def _refine(self, mesh: ElementMesh):
+        """Split elements where direct light, exact at their vertices, varies by more than
+        the threshold; then close T-junctions. Returns (mesh, changed)."""
+        st = self.settings
+        engine = make_engine(mesh.corners, st.threads)
+        try:
+            rho, emit, _ = self._element_props(mesh)
+            direct = DirectLight(
+                engine,
+                Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit),
+                self.scene.lights,
+                EPS,
+            )
+            smp = element_vertex_samples(mesh, rho, emit)
+            lum = np.zeros(len(smp))
+            for s in range(0, len(smp), 4096):
+                sl = slice(s, s + 4096)
+                e = direct.irradiance(
+                    smp.position[sl],
+                    smp.normal[sl],
+                    smp.geo_normal[sl],
+                    REFINE_LIGHT_SAMPLES,
+                    self.rng,
+                )
+                lum[sl] = luminance(smp.reflectance[sl] * e / np.pi)
+                yield
+        finally:
+            engine.close()
+        v = lum[mesh.tris]
+        floor = 0.02 * max(float(np.mean(lum)), 1e-30)
+        jump = (v.max(axis=1) - v.min(axis=1)) / (v.max(axis=1) + floor)
+        mark = (jump > st.adaptive_threshold) & (mesh.size > 2 * self.h_min)
+        room = (st.element_budget - len(mesh)) // 3
+        if room <= 0 or not mark.any():
+            return mesh, False
+        idx = np.nonzero(mark)[0]
+        if len(idx) > room:
+            idx = idx[np.argsort(-jump[idx])[:room]]
+            mark = np.zeros(len(mesh), bool)
+            mark[idx] = True
+        return split(mesh, mark), True
+
+    def _set_mesh(self, mesh: ElementMesh) -> None:
+        st = self.settings
+        self.mesh = mesh
+        self.engine = make_engine(mesh.corners, st.threads)
+        rho, emit, flags = self._element_props(mesh)
+        reflects = (flags & SceneInput.REFLECTS) > 0
+        self.two_sided = (flags & SceneInput.TWO_SIDED) > 0
+        self.rho_e = rho * reflects[:, None]
+        self.emit_e = emit
+        self.shooter = Shooter(
+            mesh, self.engine, self.rho_e, self.two_sided, st.hemicube_resolution, EPS, self.rng
+        )
+        self.emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit)
+        self.direct = DirectLight(self.engine, self.emitters, self.scene.lights, EPS)
+        self.sample_vertex = match_vertices(mesh, self.samples.group, self.samples.vertex_position)
+        self.stats.update(
+            elements=len(mesh),
+            patches=int(mesh.patch.max()) + 1,
+            element_vertices=len(mesh.vertices),
+            ray_engine=self.engine.name,
+        )
+
+    def _element_direct(self) -> Iterator[None]:
+        """Direct light enters the element solution exactly where it is stored: shadow rays
+        from sample points on emitters and light sources to every element vertex (Wallace,
+        Elmquist & Haines 1989), weighted by MIS against a small cosine gather that also
+        brings in the sky. Elements take the mean of their vertices and shoot it on;
+        emitters never shoot their own emission."""
+        mesh, sh = self.mesh, self.shooter
+        nv = len(mesh.vertices)
+        vdirect = np.zeros((nv, 2, 3))
+        smp = element_vertex_samples(mesh, self.rho_e, self.emit_e)
+        two = np.zeros(nv, bool)
+        two[mesh.tris[self.two_sided].reshape(-1)] = True
+        gather = Gatherer(
+            mesh,
+            self.engine,
+            self.direct,
+            np.zeros((nv, 2, 3)),
+            self.emit_e,
+            self.two_sided,
+            self.scene.sky,
+            EPS,
+        )
+        zero = np.zeros((nv, 3))
+        chunk = 2048
+        for s in range(0, nv, chunk):
+            idx = np.arange(s, min(s + chunk, nv))
+            for side in (0, 1):
+                if side == 1:
+                    idx = idx[two[idx]]
+                    if not len(idx):
+                        continue
+                sign = 1.0 - 2.0 * side
+                vdirect[idx, side] = gather.radiance(
+                    smp.position[idx],
+                    smp.normal[idx] * sign,
+                    smp.geo_normal[idx] * sign,
+                    smp.reflectance[idx],
+                    zero[idx],
+                    ELEMENT_GATHER_RAYS,
+                    ELEMENT_LIGHT_SAMPLES,
+                    self.rng,
+                )
+            yield
+        self.vertex_direct = vdirect
+        self.element_direct = vdirect[mesh.tris].mean(axis=1)
+        sh.add_reflected(self.element_direct)
+
+    def _final(self) -> Iterator[None]:
+        st = self.settings
+        mesh, sh = self.mesh, self.shooter
+        # exact direct light at vertices, smoothed element solution for the bounces after it
+        vr = self.vertex_direct + vertex_average(mesh, sh.L - self.element_direct)
+        gatherer = Gatherer(
+            mesh, self.engine, self.direct, vr, self.emit_e, self.two_sided, self.scene.sky, EPS
+        )
+        smp = self.samples
+        out = np.zeros((len(smp), 3))
+        t_g = time.perf_counter()
+        rays0 = self.engine.rays_cast
+        chunk = 512
+        for s in range(0, len(smp), chunk):
+            sl = slice(s, s + chunk)
+            out[sl] = gatherer.radiance(
+                smp.position[sl],
+                smp.normal[sl],
+                smp.geo_normal[sl],
+                smp.reflectance[sl],
+                smp.emission[sl],
+                st.gather_rays,
+                st.light_samples,
+                self.rng,
+            )
+            self.fraction = 0.7 + 0.3 * min(1.0, (s + chunk) / max(len(smp), 1))
+            yield
+        self.stats["gather_seconds"] = time.perf_counter() - t_g
+        self.stats["gather_rays"] = self.engine.rays_cast - rays0
+        corner = np.where(self.corner_sample[..., None] >= 0, out[self.corner_sample], 0.0)
+        ev_rad = self.emit_e_vertex(vr)
+        self.stats.update(
+            shots=sh.shots,
+            samples=len(smp),
+            rays=self.engine.rays_cast,
+            seconds=time.perf_counter() - self.t0,
+        )
+        self.close()
+        self._result = BakeResult(
+            corner_radiance=corner,
+            element_vertices=mesh.vertices * self.scale + self.center,
+            element_triangles=mesh.tris,
+            element_source=self._sel[mesh.source],
+            element_vertex_radiance=ev_rad,
+            element_radiance=sh.L[:, 0] + self.emit_e,
+            stats=self.stats,
+        )
+
+    def emit_e_vertex(self, vr: np.ndarray) -> np.ndarray:
+        return vr[:, 0] + vertex_average(self.mesh, self.emit_e)
+
+
+def bake(
+    scene: SceneInput,
+    settings: BakeSettings | None = None,
+    progress: Callable[[Progress], bool | None] | None = None,
+) -> BakeResult:
+    """Run a whole bake; ``progress`` returning False cancels with BakeCancelled."""
+    job = BakeJob(scene, settings)
+    try:
+        while not job.step(0.25):
+            if progress is not None and progress(job.progress) is False:
+                raise BakeCancelled("cancelled")
+        if progress is not None:
+            progress(job.progress)
+        return job.result()
+    finally:
+        job.close()
+
+
+__all__ = ["BakeJob", "bake", "normalize"]

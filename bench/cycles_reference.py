@@ -1,0 +1,95 @@
+"""Cycles vertex bake of a core SceneInput: the reference Radiosity Bake is held against.
+
+Builds one mesh per material from the core arrays, bakes Combined into a POINT float
+color attribute (glossy off, 32 diffuse bounces, black world unless the scene has sky,
+adaptive sampling and denoising off) and returns linear radiance per input vertex.
+Emission is made one-sided (strength × (1 − Backfacing)) like radiosity emitters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _material(bpy, name, rho, emit):
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diff.inputs["Color"].default_value = (*rho, 1.0)
+    shader = diff
+    if max(emit) > 0:
+        em = nt.nodes.new("ShaderNodeEmission")
+        strength = max(emit)
+        em.inputs["Color"].default_value = (*(np.asarray(emit) / strength), 1.0)
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        inv = nt.nodes.new("ShaderNodeMath")
+        inv.operation = "MULTIPLY_ADD"  # strength * (1 - backfacing) = -s*bf + s
+        inv.inputs[1].default_value = -strength
+        inv.inputs[2].default_value = strength
+        nt.links.new(geo.outputs["Backfacing"], inv.inputs[0])
+        nt.links.new(inv.outputs[0], em.inputs["Strength"])
+        add = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(diff.outputs[0], add.inputs[0])
+        nt.links.new(em.outputs[0], add.inputs[1])
+        shader = add
+    nt.links.new(shader.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0) -> np.ndarray:
+    """(V, 3) Cycles Combined radiance at each vertex of ``scene_input``.
+
+    Vertices must each belong to faces of one material (as the test scenes build them)."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = samples
+    sc.cycles.use_adaptive_sampling = False
+    sc.cycles.use_denoising = False
+    sc.cycles.seed = seed
+    sc.cycles.max_bounces = 32
+    sc.cycles.diffuse_bounces = 32
+    sc.cycles.glossy_bounces = 0
+    sc.cycles.transmission_bounces = 0
+    sc.cycles.transparent_max_bounces = 0
+    sc.cycles.caustics_reflective = False
+    sc.cycles.caustics_refractive = False
+    world = bpy.data.worlds.new("World")
+    world.use_nodes = True
+    sky = np.asarray(scene_input.sky, float)
+    bg = world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (*sky, 1.0)
+    bg.inputs["Strength"].default_value = 1.0
+    sc.world = world
+    v = np.asarray(scene_input.vertices, float)
+    t = np.asarray(scene_input.triangles, np.int64)
+    mats = np.asarray(scene_input.tri_material)
+    mesh = bpy.data.meshes.new("ref")
+    mesh.vertices.add(len(v))
+    mesh.vertices.foreach_set("co", v.astype(np.float32).reshape(-1))
+    mesh.loops.add(t.size)
+    mesh.loops.foreach_set("vertex_index", t.reshape(-1).astype(np.int32))
+    mesh.polygons.add(len(t))
+    mesh.polygons.foreach_set("loop_start", (np.arange(len(t)) * 3).astype(np.int32))
+    mesh.polygons.foreach_set("material_index", mats.astype(np.int32))
+    mesh.update(calc_edges=True)
+    for i, (rho, emit) in enumerate(
+        zip(scene_input.reflectance, scene_input.emission, strict=True)
+    ):
+        mesh.materials.append(_material(bpy, f"m{i}", tuple(rho), tuple(emit)))
+    obj = bpy.data.objects.new("ref", mesh)
+    sc.collection.objects.link(obj)
+    attr = mesh.color_attributes.new("ref", "FLOAT_COLOR", "POINT")
+    mesh.color_attributes.active_color = attr
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS")
+    out = np.zeros(len(v) * 4, np.float32)
+    mesh.color_attributes["ref"].data.foreach_get("color", out)
+    return out.reshape(-1, 4)[:, :3].astype(np.float64)

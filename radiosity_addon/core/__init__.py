@@ -1,0 +1,1 @@
+"""Radiosity core: numpy arrays in, numpy arrays out. Knows nothing of Blender."""

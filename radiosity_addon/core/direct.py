@@ -1,0 +1,230 @@
+"""Direct light at receiver points by shadow rays: emitting elements and light sources.
+
+Emitters are sampled by area in proportion to their power, stratified per receiver, and
+weighted by the balance heuristic against a cosine-weighted gather of ``mis_gather``
+rays (Veach 1995) so that neither small bright lights nor large dim ones are noisy.
+Irradiance E is in W/m²; a Lambertian receiver reflects L = ρ E / π.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import luminance, normalize, orthonormal_frames, sample_triangles
+from .raycast import RayEngine
+from .scene import AreaLight, PointLight, SpotLight, SunLight
+
+CHUNK_POINTS = 2048
+
+
+@dataclass
+class Emitters:
+    """Front-emitting elements (indices into the element mesh) and their sampling pdf."""
+
+    index: np.ndarray  # (K,) element ids
+    corners: np.ndarray  # (K, 3, 3)
+    normal: np.ndarray  # (K, 3)
+    area: np.ndarray  # (K,)
+    radiance: np.ndarray  # (K, 3)
+    cdf: np.ndarray  # (K,) cumulative probability of choosing each element
+    prob_area: np.ndarray  # (E,) for every element: P(choose it) / area (0 if not an emitter)
+
+    @classmethod
+    def from_elements(cls, corners, normal, area, radiance) -> Emitters:
+        power = luminance(np.maximum(radiance, 0.0)) * area
+        idx = np.nonzero(power > 0)[0]
+        prob_area = np.zeros(len(area))
+        if len(idx):
+            p = power[idx] / power[idx].sum()
+            prob_area[idx] = p / area[idx]
+            cdf = np.cumsum(p)
+            cdf[-1] = 1.0
+        else:
+            cdf = np.zeros(0)
+        return cls(idx, corners[idx], normal[idx], area[idx], radiance[idx], cdf, prob_area)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+
+def _offset_origin(points: np.ndarray, geo_normal: np.ndarray, eps: float) -> np.ndarray:
+    return points + geo_normal * eps
+
+
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def spot_factor(light: SpotLight, to_point: np.ndarray) -> np.ndarray:
+    """Cycles' spot cone: smoothstep over (cosθ - cos½angle) / ((1 - cos½angle)·blend)."""
+    cos_t = to_point @ normalize(np.asarray(light.direction, float))
+    smooth = (1.0 - light.cos_half_angle) * light.blend
+    if smooth <= 0:
+        return (cos_t > light.cos_half_angle).astype(float)
+    return smoothstep((cos_t - light.cos_half_angle) / smooth)
+
+
+class DirectLight:
+    """Irradiance at points from emitting elements and light sources."""
+
+    def __init__(self, engine: RayEngine, emitters: Emitters, lights: list, eps: float):
+        self.engine = engine
+        self.emitters = emitters
+        self.lights = lights
+        self.eps = eps
+
+    def irradiance(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        geo_normals: np.ndarray,
+        samples: int,
+        rng: np.random.Generator,
+        mis_gather: int = 0,
+        include_emitters: bool = True,
+    ) -> np.ndarray:
+        """(N,3) irradiance; ``normals`` weight the cosine, ``geo_normals`` offset rays."""
+        out = np.zeros((len(points), 3))
+        for s in range(0, len(points), CHUNK_POINTS):
+            sl = slice(s, s + CHUNK_POINTS)
+            p = _offset_origin(points[sl], geo_normals[sl], self.eps)
+            if include_emitters and len(self.emitters):
+                out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng, mis_gather)
+            for light in self.lights:
+                out[sl] += self._light(light, p, normals[sl], geo_normals[sl], samples, rng)
+        return out
+
+    # -- emitting geometry -------------------------------------------------------------
+    def _emitters(self, p, n, ng, samples, rng, mis_gather):
+        em = self.emitters
+        m = len(p)
+        u = (np.arange(samples)[None, :] + rng.random((m, samples))) / samples
+        k = np.minimum(np.searchsorted(em.cdf, u.reshape(-1), side="right"), len(em) - 1)
+        y = sample_triangles(em.corners[k], rng.random(k.shape), rng.random(k.shape))
+        pr = np.repeat(p, samples, axis=0)
+        d = y - pr
+        r2 = np.einsum("ij,ij->i", d, d)
+        r = np.sqrt(r2)
+        w = d / np.maximum(r, 1e-30)[:, None]
+        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, samples, axis=0))
+        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, samples, axis=0))
+        cos_e = -np.einsum("ij,ij->i", w, em.normal[k])
+        ok = (cos_r > 0) & (cos_g > 0) & (cos_e > 0) & (r > self.eps)
+        pdf_area = em.prob_area[em.index[k]]
+        geom = np.where(ok, cos_r * cos_e / np.maximum(r2, 1e-30), 0.0)
+        f = geom[:, None] * em.radiance[k] / pdf_area[:, None]
+        if mis_gather > 0:
+            p_light = pdf_area * r2 / np.maximum(cos_e, 1e-30)  # solid-angle pdf of this sample
+            p_bsdf = np.maximum(cos_r, 0.0) / np.pi
+            wgt = samples * p_light / (samples * p_light + mis_gather * p_bsdf)
+            f *= wgt[:, None]
+        idx = np.nonzero(ok)[0]
+        if len(idx):
+            blocked = self.engine.occluded(pr[idx], w[idx], r[idx] * (1.0 - 1e-4) - self.eps)
+            f[idx[blocked]] = 0.0
+        return f.reshape(m, samples, 3).sum(axis=1) / samples
+
+    def mis_weight_for_gather(
+        self,
+        elem: np.ndarray,
+        t: np.ndarray,
+        cos_r: np.ndarray,
+        cos_e: np.ndarray,
+        light_samples: int,
+        gather: int,
+    ) -> np.ndarray:
+        """Balance-heuristic weight of a gather ray that hit emitting element ``elem``."""
+        p_light = self.emitters.prob_area[elem] * t * t / np.maximum(cos_e, 1e-30)
+        p_bsdf = np.maximum(cos_r, 0.0) / np.pi
+        return gather * p_bsdf / (gather * p_bsdf + light_samples * p_light)
+
+    # -- light sources -----------------------------------------------------------------
+    def _visible(self, p, w, dist, ok):
+        idx = np.nonzero(ok)[0]
+        vis = ok.copy()
+        if len(idx):
+            vis[idx[self.engine.occluded(p[idx], w[idx], dist[idx] - self.eps)]] = False
+        return vis
+
+    def _light(self, light, p, n, ng, samples, rng):
+        m = len(p)
+        if isinstance(light, SunLight):
+            return self._sun(light, p, n, ng, samples, rng)
+        if isinstance(light, (PointLight, SpotLight)):
+            count = 1 if light.radius <= 0 else max(1, samples // 4)
+            c = np.asarray(light.position, float)
+            pr = np.repeat(p, count, axis=0)
+            to_c = c - pr
+            if light.radius > 0:
+                wc = normalize(to_c)
+                t, s = orthonormal_frames(wc)
+                uv = rng.random((len(pr), 2))
+                rad = light.radius * np.sqrt(uv[:, 0])
+                ang = 2 * np.pi * uv[:, 1]
+                to_c = to_c + t * (rad * np.cos(ang))[:, None] + s * (rad * np.sin(ang))[:, None]
+            dist = np.linalg.norm(to_c, axis=1)
+            w = to_c / np.maximum(dist, 1e-30)[:, None]
+            cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
+            cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
+            ok = (cos_r > 0) & (cos_g > 0) & (dist > self.eps)
+            e = np.where(ok, cos_r / np.maximum(dist * dist, 1e-30), 0.0)
+            if isinstance(light, SpotLight):
+                e = e * spot_factor(light, -w)
+                ok &= e > 0
+            e = e * self._visible(pr, w, dist, ok)
+            return (e.reshape(m, count).mean(axis=1))[:, None] * np.asarray(light.intensity, float)
+        if isinstance(light, AreaLight):
+            return self._area(light, p, n, ng, samples, rng)
+        raise TypeError(f"unknown light {type(light).__name__}")
+
+    def _sun(self, light, p, n, ng, samples, rng):
+        m = len(p)
+        d0 = normalize(np.asarray(light.direction, float))
+        count = 1 if light.angle <= 0 else max(1, samples // 4)
+        if count == 1:
+            w = np.repeat(d0[None], m, axis=0)
+        else:
+            t, s = orthonormal_frames(d0[None])
+            uv = rng.random((m * count, 2))
+            rad = np.tan(light.angle / 2) * np.sqrt(uv[:, 0])
+            ang = 2 * np.pi * uv[:, 1]
+            w = normalize(d0 + t * (rad * np.cos(ang))[:, None] + s * (rad * np.sin(ang))[:, None])
+        pr = np.repeat(p, count, axis=0)
+        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
+        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
+        ok = (cos_r > 0) & (cos_g > 0)
+        vis = self._visible(pr, w, np.full(len(pr), np.inf), ok)
+        e = np.where(vis, cos_r, 0.0)
+        return e.reshape(m, count).mean(axis=1)[:, None] * np.asarray(light.irradiance, float)
+
+    def _area(self, light: AreaLight, p, n, ng, samples, rng):
+        m = len(p)
+        uv = (np.arange(samples)[None, :] + rng.random((m, samples))) / samples
+        uv = np.stack([uv.reshape(-1), rng.random(m * samples)], axis=1)
+        au = np.asarray(light.axis_u, float)
+        av = np.asarray(light.axis_v, float)
+        if light.shape == "DISK":
+            r = np.sqrt(uv[:, 0]) * 0.5
+            a = 2 * np.pi * uv[:, 1]
+            x, y = r * np.cos(a) * light.size_u, r * np.sin(a) * light.size_v
+            area = np.pi * 0.25 * light.size_u * light.size_v
+        else:
+            x = (uv[:, 0] - 0.5) * light.size_u
+            y = (uv[:, 1] - 0.5) * light.size_v
+            area = light.size_u * light.size_v
+        y_pts = np.asarray(light.center, float) + x[:, None] * au + y[:, None] * av
+        pr = np.repeat(p, samples, axis=0)
+        d = y_pts - pr
+        r2 = np.einsum("ij,ij->i", d, d)
+        dist = np.sqrt(r2)
+        w = d / np.maximum(dist, 1e-30)[:, None]
+        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, samples, axis=0))
+        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, samples, axis=0))
+        cos_l = -(w @ normalize(np.asarray(light.normal, float)))
+        ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
+        g = np.where(ok, cos_r * cos_l / np.maximum(r2, 1e-30), 0.0) * area
+        g = g * self._visible(pr, w, dist, ok)
+        return g.reshape(m, samples).mean(axis=1)[:, None] * np.asarray(light.radiance, float)

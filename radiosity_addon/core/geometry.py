@@ -1,0 +1,52 @@
+"""Small vectorised geometry helpers on triangle arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def normalize(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along the last axis; zero vectors stay zero."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v, dtype=np.float64), where=n > 0)
+
+
+def triangle_cross(corners: np.ndarray) -> np.ndarray:
+    """(…,3,3) corners → (…,3) cross product whose length is twice the area."""
+    return np.cross(
+        corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 0, :]
+    )
+
+
+def triangle_areas_normals(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = triangle_cross(corners)
+    length = np.linalg.norm(c, axis=-1)
+    return 0.5 * length, normalize(c)
+
+
+def orthonormal_frames(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent and bitangent for unit normals (Duff et al. 2017, branchless)."""
+    sign = np.where(n[..., 2] >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + n[..., 2])
+    b = n[..., 0] * n[..., 1] * a
+    t = np.stack([1.0 + sign * n[..., 0] ** 2 * a, sign * b, -sign * n[..., 0]], axis=-1)
+    s = np.stack([b, sign + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
+    return t, s
+
+
+def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Uniform points on triangles from uniform (u, v) in [0,1)² (square-root mapping)."""
+    su = np.sqrt(u)
+    b0 = 1.0 - su
+    b1 = su * (1.0 - v)
+    b2 = su * v
+    return (
+        b0[..., None] * corners[..., 0, :]
+        + b1[..., None] * corners[..., 1, :]
+        + b2[..., None] * corners[..., 2, :]
+    )
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """Rec. 709 luminance of linear RGB (used only to rank shooters and split elements)."""
+    return rgb @ np.array([0.2126, 0.7152, 0.0722])

@@ -1,0 +1,172 @@
+"""One small ray-casting interface over interchangeable engines (Embree, Blender's BVH).
+
+Coordinates should be normalised to about unit size by the caller: engines take float32.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+CHUNK = 1 << 15  # rays per engine call: large enough to amortise Python, small for threads
+
+
+@dataclass
+class Hits:
+    prim: np.ndarray  # (N,) int64 triangle index, -1 where the ray escaped
+    t: np.ndarray  # (N,) distance along the unit direction (inf on a miss)
+    u: np.ndarray  # barycentric weight of corner 1
+    v: np.ndarray  # barycentric weight of corner 2
+
+
+class RayEngine:
+    """Interface: ``intersect`` nearest hits, ``occluded`` any hit before ``tfar``."""
+
+    name = "abstract"
+    rays_cast = 0
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        raise NotImplementedError
+
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release worker threads."""
+
+
+class EmbreeEngine(RayEngine):
+    """Embree 4 via embreex. ``run`` releases the GIL, so chunks run on all cores."""
+
+    name = "embree"
+
+    def __init__(self, corners: np.ndarray, threads: int = 0) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self._scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(self._scene, np.ascontiguousarray(corners, dtype=np.float32))
+        import os
+
+        self._threads = threads or os.cpu_count() or 1
+        self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
+        self.rays_cast = 0
+
+    def _map(self, fn, n: int):
+        slices = [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+        if self._pool is None or len(slices) == 1:
+            return [fn(s) for s in slices]
+        return list(self._pool.map(fn, slices))
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        n = len(o)
+        self.rays_cast += n
+        prim = np.empty(n, np.int64)
+        t = np.empty(n, np.float64)
+        u = np.empty(n, np.float64)
+        v = np.empty(n, np.float64)
+
+        def run(s: slice) -> None:
+            r = self._scene.run(o[s], d[s], output=1)
+            prim[s] = r["primID"]
+            t[s] = r["tfar"]
+            u[s] = r["u"]
+            v[s] = r["v"]
+
+        self._map(run, n)
+        t[prim < 0] = np.inf
+        return Hits(prim, t, u, v)
+
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        f = np.ascontiguousarray(np.minimum(tfar, 1e30), dtype=np.float32)
+        n = len(o)
+        self.rays_cast += n
+        out = np.empty(n, bool)
+
+        def run(s: slice) -> None:
+            out[s] = self._scene.run(o[s], d[s], dists=f[s].copy(), query="OCCLUDED") >= 0
+
+        self._map(run, n)
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+class BVHEngine(RayEngine):
+    """Fallback where no embreex wheel exists: Blender's mathutils BVH, one ray at a time."""
+
+    name = "mathutils-bvh"
+
+    def __init__(self, corners: np.ndarray, threads: int = 0) -> None:
+        from mathutils import Vector
+        from mathutils.bvhtree import BVHTree
+
+        flat = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
+        polys = np.arange(len(flat)).reshape(-1, 3).tolist()
+        self._tree = BVHTree.FromPolygons(flat.tolist(), polys, epsilon=0.0)
+        self._corners = np.asarray(corners, dtype=np.float64)
+        self._vector = Vector
+        self.rays_cast = 0
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        n = len(origins)
+        self.rays_cast += n
+        prim = np.full(n, -1, np.int64)
+        t = np.full(n, np.inf)
+        vec = self._vector
+        for i in range(n):
+            loc, _nrm, idx, dist = self._tree.ray_cast(vec(origins[i]), vec(dirs[i]))
+            if idx is not None:
+                prim[i] = idx
+                t[i] = dist
+        hit = prim >= 0
+        p = origins[hit] + dirs[hit] * t[hit, None]
+        c = self._corners[prim[hit]]
+        u = np.zeros(n)
+        v = np.zeros(n)
+        u[hit], v[hit] = _barycentric(p, c)
+        return Hits(prim, t, u, v)
+
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
+        n = len(origins)
+        self.rays_cast += n
+        out = np.zeros(n, bool)
+        vec = self._vector
+        for i in range(n):
+            _loc, _nrm, idx, dist = self._tree.ray_cast(
+                vec(origins[i]), vec(dirs[i]), float(tfar[i])
+            )
+            out[i] = idx is not None
+        return out
+
+
+def _barycentric(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    e1 = c[:, 1] - c[:, 0]
+    e2 = c[:, 2] - c[:, 0]
+    w = p - c[:, 0]
+    d11 = np.einsum("ij,ij->i", e1, e1)
+    d12 = np.einsum("ij,ij->i", e1, e2)
+    d22 = np.einsum("ij,ij->i", e2, e2)
+    w1 = np.einsum("ij,ij->i", w, e1)
+    w2 = np.einsum("ij,ij->i", w, e2)
+    den = np.where(d11 * d22 - d12 * d12 == 0, 1.0, d11 * d22 - d12 * d12)
+    return (d22 * w1 - d12 * w2) / den, (d11 * w2 - d12 * w1) / den
+
+
+def make_engine(corners: np.ndarray, threads: int = 0, prefer: str = "embree") -> RayEngine:
+    """Embree where embreex imports, else Blender's BVH tree."""
+    if prefer == "embree":
+        try:
+            return EmbreeEngine(corners, threads)
+        except ImportError:
+            pass
+    return BVHEngine(corners, threads)

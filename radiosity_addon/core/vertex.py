@@ -1,0 +1,227 @@
+"""Radiance where it is stored: output samples at vertices and the final gather.
+
+An output sample is one vertex of one smooth surface: corners that share a vertex,
+material and shading normal share a sample, so creases and material borders keep
+separate (corner) values. Samples on a border are nudged a hair into their own faces so
+that shadow and gather rays do not start on the neighbouring surface.
+
+At each sample: L = Le + ρ (E_direct / π + mean of the cosine-weighted gather of the
+element solution's reflected radiance), direct light by shadow rays, emitters weighted
+by multiple importance sampling against the gather.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .direct import DirectLight
+from .geometry import normalize, orthonormal_frames
+from .mesh import ElementMesh
+from .raycast import RayEngine
+from .sampling import cosine_hemisphere, stratified_2d
+
+NUDGE = 2e-4  # normalised units (scene diagonal = 1)
+CHUNK_SAMPLES = 1024
+
+
+@dataclass
+class Samples:
+    position: np.ndarray  # (S, 3) nudged
+    normal: np.ndarray  # (S, 3) shading normal
+    geo_normal: np.ndarray  # (S, 3)
+    reflectance: np.ndarray  # (S, 3)
+    emission: np.ndarray  # (S, 3)
+    group: np.ndarray  # (S,) plane group of the first face (to find element vertices)
+    vertex_position: np.ndarray  # (S, 3) un-nudged
+
+    def __len__(self) -> int:
+        return len(self.position)
+
+
+def corner_samples(
+    positions: np.ndarray,  # (V, 3)
+    tris: np.ndarray,  # (T, 3)
+    tri_normal: np.ndarray,  # (T, 3)
+    tri_group: np.ndarray,  # (T,)
+    tri_material: np.ndarray,
+    reflectance: np.ndarray,  # (M, 3)
+    emission: np.ndarray,  # (M, 3)
+    corner_normals: np.ndarray | None,  # (T, 3, 3)
+) -> tuple[Samples, np.ndarray]:
+    """Samples for every input corner, and the (T, 3) sample index of each corner."""
+    t = len(tris)
+    cn = corner_normals if corner_normals is not None else np.repeat(tri_normal[:, None], 3, 1)
+    vid = tris.reshape(-1)
+    mat = np.repeat(tri_material, 3)
+    qn = np.round(normalize(cn.reshape(-1, 3)) * 1000.0).astype(np.int64)
+    key = np.column_stack([vid, mat, qn])
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    s = len(first)
+    corner_tri = np.repeat(np.arange(t), 3)
+    cent = positions[tris].mean(axis=1)
+    toward = cent[corner_tri] - positions[vid]
+    nud = np.zeros((s, 3))
+    np.add.at(nud, inv, normalize(toward))
+    ng = np.zeros((s, 3))
+    np.add.at(ng, inv, tri_normal[corner_tri])
+    ng = normalize(ng)
+    count = np.bincount(inv, minlength=s)
+    mean_dir = nud / count[:, None]
+    # interior vertices have corners all round: their mean direction is ~0, no nudge
+    length = np.linalg.norm(mean_dir, axis=1)
+    step = np.where(length > 0.2, NUDGE, 0.0)
+    vpos = positions[vid[first]]
+    pos = vpos + normalize(mean_dir) * step[:, None]
+    m = mat[first]
+    samples = Samples(
+        position=pos,
+        normal=normalize(cn.reshape(-1, 3)[first]),
+        geo_normal=ng,
+        reflectance=reflectance[m],
+        emission=emission[m],
+        group=tri_group[corner_tri[first]],
+        vertex_position=vpos,
+    )
+    return samples, inv.reshape(t, 3)
+
+
+def element_vertex_samples(mesh: ElementMesh, rho_e: np.ndarray, emit_e: np.ndarray) -> Samples:
+    """One sample per element vertex (vertices are per coplanar group already)."""
+    n = len(mesh.vertices)
+    vid = mesh.tris.reshape(-1)
+    elem = np.repeat(np.arange(len(mesh)), 3)
+    toward = mesh.centroids[elem] - mesh.vertices[vid]
+    acc = np.zeros((n, 3))
+    np.add.at(acc, vid, normalize(toward))
+    count = np.maximum(np.bincount(vid, minlength=n), 1)
+    mean_dir = acc / count[:, None]
+    step = np.where(np.linalg.norm(mean_dir, axis=1) > 0.2, NUDGE, 0.0)
+    first = np.zeros(n, np.int64)
+    first[vid] = elem
+    ng = mesh.normal[first]
+    return Samples(
+        position=mesh.vertices + normalize(mean_dir) * step[:, None],
+        normal=ng,
+        geo_normal=ng,
+        reflectance=rho_e[first],
+        emission=emit_e[first],
+        group=mesh.group[first],
+        vertex_position=mesh.vertices,
+    )
+
+
+def vertex_average(mesh: ElementMesh, values: np.ndarray) -> np.ndarray:
+    """Area-weighted mean of element values at element vertices (Gouraud display)."""
+    n = len(mesh.vertices)
+    vid = mesh.tris.reshape(-1)
+    w = np.repeat(mesh.area, 3)
+    flat = values.reshape(len(mesh), -1)
+    out = np.stack(
+        [np.bincount(vid, w * np.repeat(flat[:, c], 3), minlength=n) for c in range(flat.shape[1])],
+        axis=1,
+    )
+    wsum = np.bincount(vid, w, minlength=n)
+    return (out / np.maximum(wsum, 1e-30)[:, None]).reshape((n,) + values.shape[1:])
+
+
+def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Index of the element vertex at each (group, position); -1 where none is."""
+    from .mesh import QUANT
+
+    vgroup = np.zeros(len(mesh.vertices), np.int64)
+    vgroup[mesh.tris.reshape(-1)] = np.repeat(mesh.group, 3)
+    a = np.column_stack([vgroup, np.round(mesh.vertices / QUANT)]).astype(np.int64)
+    b = np.column_stack([group, np.round(positions / QUANT)]).astype(np.int64)
+    allk = np.concatenate([a, b])
+    _, inv = np.unique(allk, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    lookup = np.full(inv.max() + 1, -1, np.int64)
+    lookup[inv[: len(a)]] = np.arange(len(a))
+    return lookup[inv[len(a) :]]
+
+
+class Gatherer:
+    """Final gather over the element solution plus direct light, at samples."""
+
+    def __init__(
+        self,
+        mesh: ElementMesh,
+        engine: RayEngine,
+        direct: DirectLight,
+        vertex_reflected: np.ndarray,  # (N, 2, 3) smooth reflected radiance per side
+        emission: np.ndarray,  # (E, 3) front emission per element
+        two_sided: np.ndarray,
+        sky: np.ndarray,
+        eps: float,
+    ) -> None:
+        self.mesh = mesh
+        self.engine = engine
+        self.direct = direct
+        self.vr = vertex_reflected
+        self.emission = emission
+        self.two_sided = two_sided
+        self.sky = np.asarray(sky, float)
+        self.eps = eps
+
+    def radiance(
+        self, p, n, ng, rho, emission, gather: int, light_samples: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Outgoing radiance at points: emission + ρ (direct / π + gathered)."""
+        if len(p) == 0:
+            return np.zeros((0, 3))
+        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=gather)
+        gathered = self._gather(p, n, ng, gather, light_samples, rng)
+        return emission + rho * (e_direct / np.pi + gathered)
+
+    def _gather(self, p, n, ng, count, light_samples, rng):
+        m = len(p)
+        if count <= 0 or m == 0:
+            return np.zeros((m, 3))
+        uv = stratified_2d(count, rng, m)  # (m, count, 2)
+        local = cosine_hemisphere(uv)
+        t, s = orthonormal_frames(n)
+        phi = rng.random(m) * 2 * np.pi
+        c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
+        t, s = c * t + si * s, -si * t + c * s
+        d = (
+            local[..., 0:1] * t[:, None]
+            + local[..., 1:2] * s[:, None]
+            + local[..., 2:3] * n[:, None]
+        ).reshape(-1, 3)
+        o = np.repeat(p + ng * self.eps, count, axis=0)
+        value = np.zeros((m * count, 3))
+        above = np.einsum("ij,ij->i", d, np.repeat(ng, count, axis=0)) > 0
+        idx = np.nonzero(above)[0]
+        hits = self.engine.intersect(o[idx], d[idx])
+        j = hits.prim
+        miss = j < 0
+        value[idx[miss]] = self.sky
+        hi = np.nonzero(~miss)[0]
+        jj = j[hi]
+        dd = d[idx[hi]]
+        cosh = np.einsum("ij,ij->i", dd, self.mesh.normal[jj])
+        side = (cosh > 0).astype(np.int64)
+        good = (side == 0) | self.two_sided[jj]
+        hi, jj, side, cosh = hi[good], jj[good], side[good], cosh[good]
+        u, v = hits.u[hi], hits.v[hi]
+        tri = self.mesh.tris[jj]
+        w0 = (1.0 - u - v)[:, None]
+        val = (
+            w0 * self.vr[tri[:, 0], side]
+            + u[:, None] * self.vr[tri[:, 1], side]
+            + v[:, None] * self.vr[tri[:, 2], side]
+        )
+        front_emit = (side == 0) & (self.emission[jj].max(axis=1) > 0)
+        if front_emit.any():
+            k = np.nonzero(front_emit)[0]
+            rr = idx[hi[k]]
+            cos_r = np.einsum("ij,ij->i", d[rr], np.repeat(n, count, axis=0)[rr])
+            wgt = self.direct.mis_weight_for_gather(
+                jj[k], hits.t[hi[k]], cos_r, -cosh[k], light_samples, count
+            )
+            val[k] += self.emission[jj[k]] * wgt[:, None]
+        value[idx[hi]] = val
+        return value.reshape(m, count, 3).mean(axis=1)
