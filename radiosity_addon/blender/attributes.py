@@ -92,6 +92,19 @@ def _fill_edit_layer(mesh, layer_name: str, data_type: str, values: np.ndarray) 
     bmesh.update_edit_mesh(mesh, loop_triangles=False, destructive=False)
 
 
+def _write_tmp(mesh, tmp: str, data_type: str, values: np.ndarray) -> None:
+    """Fill a fresh CORNER attribute ``tmp`` with ``values`` (linear RGBA per corner)."""
+    stale = mesh.attributes.get(tmp)
+    if stale is not None:
+        mesh.attributes.remove(stale)
+    attr = mesh.color_attributes.new(tmp, data_type, "CORNER")
+    if mesh.is_editmode:
+        _fill_edit_layer(mesh, tmp, data_type, values)
+    else:
+        # ``color`` is linear for both types: Blender encodes BYTE_COLOR to sRGB itself.
+        attr.data.foreach_set("color", values.ravel())
+
+
 def _make_active(mesh, name: str) -> None:
     ca = mesh.color_attributes
     ca.active_color_name = name
@@ -129,10 +142,12 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
     plans = []
     seen = set()
     for t in extraction.targets:
-        if not t.receives or t.mesh_key in seen:
+        if not t.receives:
             continue
         if t.needs_copy:
             warn.append(f"{t.label} not written in place: {t.copy_reason} (needs a baked copy)")
+            continue
+        if t.mesh_key in seen:
             continue
         mesh = t.mesh()
         if mesh is None:
@@ -156,17 +171,10 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
     written = []
     try:
         for mesh, values in plans:
-            stale = mesh.attributes.get(tmp)
-            if stale is not None:
-                mesh.attributes.remove(stale)
-            attr = mesh.color_attributes.new(tmp, data_type, "CORNER")
-            if mesh.is_editmode:
-                _fill_edit_layer(mesh, tmp, data_type, values)
-            else:
-                attr.data.foreach_set("color", values.ravel())
             written.append(mesh)
+            _write_tmp(mesh, tmp, data_type, values)
     except Exception:
-        for mesh in written + [p[0] for p in plans[len(written):len(written) + 1]]:
+        for mesh in written:
             stale = mesh.attributes.get(tmp)
             if stale is not None:
                 mesh.attributes.remove(stale)
@@ -231,7 +239,11 @@ def _build_mesh(mesh_name, co, tris, slots, smooth, colors, attr_name, materials
     return me
 
 
-def _hide_original(obj, name: str) -> None:
+def _hide_original(obj, name: str, warn: list[str]) -> None:
+    if obj.library is not None or getattr(obj, "override_library", None) is not None:
+        warn.append(f"'{obj.name}' is linked from a library and cannot be hidden: hide it "
+                    "(or its collection) to see only the baked copy")
+        return
     if obj.get(HIDDEN_TAG) is None:
         obj[PREV_HIDE_TAG] = [int(obj.hide_viewport), int(obj.hide_render)]
     obj[HIDDEN_TAG] = name
@@ -344,7 +356,7 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
         to_hide[source_key] = resolve(bpy.data.objects, source_key)
     for obj in to_hide.values():
         if obj is not None:
-            _hide_original(obj, name)
+            _hide_original(obj, name, warn)
     return copies
 
 

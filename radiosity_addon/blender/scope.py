@@ -42,6 +42,9 @@ def collect_objects(context_or_scene, view_layer=None, scope: str = "VISIBLE",
         view_layer = getattr(context_or_scene, "view_layer", None) or scene.view_layers[0]
     if scope not in SCOPES:
         raise ValueError(f"scope must be one of {SCOPES}, not {scope!r}")
+    # Objects linked by a script since the last update are missing from view_layer.objects
+    # until the view layer is synced; the extraction evaluates it next anyway.
+    view_layer.update()
     layer_objects = [o for o in view_layer.objects if is_bake_candidate(o)]
     if scope == "SELECTED":
         return [o for o in layer_objects if o.select_get(view_layer=view_layer)]
