@@ -181,18 +181,23 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             self._wm.progress_update(int(1000 * max(0.0, min(1.0, p.fraction))))
 
     def _end(self, *, cancelled: bool) -> None:
-        if getattr(self, "_timer", None) is not None:
-            self._wm.event_timer_remove(self._timer)
-            self._timer = None
-            self._wm.progress_end()
-            try:
-                self._workspace.status_text_set(None)
-            except ReferenceError:
-                pass
+        """Stop the timer, clear status text and progress; restore the scene on cancel."""
         type(self)._running = False
+        wm = getattr(self, "_wm", None)
+        if getattr(self, "_timer", None) is not None and wm is not None:
+            try:
+                wm.event_timer_remove(self._timer)
+                wm.progress_end()
+                self._workspace.status_text_set(None)
+            except ReferenceError:  # window or workspace went away (file load, quit)
+                pass
+            self._timer = None
         if cancelled and getattr(self, "_session", None) is not None:
             self._session.cancel()
-        viewport.tag_redraw(self._wm)
+        try:
+            viewport.tag_redraw(wm)
+        except ReferenceError:
+            pass
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):

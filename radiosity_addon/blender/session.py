@@ -30,6 +30,10 @@ from . import viewport
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
+_STAGE_NAMES = {
+    "meshing": "Meshing", "refining": "Refining mesh", "direct": "Direct light",
+    "shooting": "Shooting", "gathering": "Final gather", "done": "Done",
+}
 
 
 @dataclass
@@ -296,9 +300,7 @@ class BakeSession:
             hidden.show()
             objects, receivers = self._collect(scope_mod)
             if not receivers:
-                raise BakeInputError(
-                    "Nothing to bake: no visible mesh in the bake scope receives the bake"
-                )
+                raise BakeInputError(self._nothing_to_bake())
             extract_mod.flush_edit_mode(objects)
             self._edit.leave()
             depsgraph = self.view_layer.depsgraph
@@ -316,9 +318,7 @@ class BakeSession:
             hidden.restore()
             targets = _target_objects(extraction)
             if not targets:
-                raise BakeInputError(
-                    "Nothing to bake: no visible mesh in the bake scope receives the bake"
-                )
+                raise BakeInputError(self._nothing_to_bake())
             job = BakeJob(extraction.scene, self.settings)
         except BaseException:
             hidden.restore()
@@ -354,8 +354,9 @@ class BakeSession:
         p = self.progress
         if p is None:
             return "Radiosity: preparing…"
+        stage = _STAGE_NAMES.get(p.stage, str(p.stage).capitalize())
         return (
-            f"Radiosity: {p.stage} · {p.shots:,} shots · unshot {100.0 * p.unshot_fraction:.2f}%"
+            f"Radiosity: {stage} · {p.shots:,} shots · unshot {100.0 * p.unshot_fraction:.2f}%"
             f" · {self.elapsed:.1f} s · Esc to cancel"
         )
 
@@ -384,14 +385,20 @@ class BakeSession:
             return
         self.state = "CANCELLED"
         self._close_job()
-        self._remove_preview()
-        for mesh in self.meshes:
-            state = self._attr_states.get(mesh.name)
-            if state is not None:
-                state.restore(mesh)
+        try:
+            self._remove_preview()
+            for mesh in self.meshes:
+                state = self._attr_states.get(mesh.name)
+                if state is not None:
+                    state.restore(mesh)
+        except ReferenceError:  # the file was replaced meanwhile: nothing left to restore
+            return
         if self._shading is not None:
             self._shading.restore()
-            viewport.tag_redraw(self.window_manager)
+            try:
+                viewport.tag_redraw(self.window_manager)
+            except ReferenceError:
+                pass
         self._edit.restore()
 
     def finish(self) -> BakeSummary:
@@ -420,8 +427,6 @@ class BakeSession:
                 sources = {t.name for t in self.targets}
                 old = [o for o in bpy.data.objects
                        if o.get(copy_tag) == name and o.get(source_tag) in sources]
-                if old:
-                    attributes.clear_bake(old, name)
                 in_place_warnings = []
                 written = list(attributes.write_corner_colors(
                     self.extraction, result.corner_radiance, name=name,
@@ -442,6 +447,8 @@ class BakeSession:
                                          if "needs a baked copy" not in w]
                     written += [o.name for o in copies]
                 warnings += in_place_warnings
+                if old:
+                    attributes.clear_bake(old, name)
                 for mesh in self.meshes:
                     if mesh.color_attributes.get(name) is not None:
                         viewport.set_active_color(mesh, name)
@@ -490,6 +497,17 @@ class BakeSession:
     def _require(self, state: str) -> None:
         if self.state != state:
             raise RuntimeError(f"bake session is {self.state}, expected {state}")
+
+    def _nothing_to_bake(self) -> str:
+        scope = self.options.scope
+        if scope == "SELECTED":
+            return "Nothing to bake: select the meshes to bake (Bake: Selected)"
+        if scope == "COLLECTION":
+            name = getattr(self.options.collection, "name", "?")
+            return (f"Nothing to bake: collection '{name}' has no mesh in this view layer "
+                    "that receives the bake")
+        return ("Nothing to bake: no visible, renderable mesh receives the bake (check "
+                "Receives Bake in Object ▸ Radiosity)")
 
     def _collect(self, scope_mod):
         """(objects in the light simulation, objects that receive the bake). Selected and
