@@ -604,3 +604,18 @@ def test_modal_bake_in_real_blender(blender43, tmp_path, scenario):
         for key in ("attrs", "active_color", "render", "shading"):
             assert final[key] == before[key], key
         assert not final["running"]
+
+
+@needs_bake
+def test_attribute_rebake_with_linked_duplicate_keeps_one_copy(addon):
+    scene, floor, _lamp = make_scene()
+    twin = floor.copy()  # shares floor's mesh: it can only get a baked copy
+    twin.name = "Twin"
+    twin.location = (5, 0, 0)
+    scene.collection.objects.link(twin)
+    for _ in range(2):
+        assert bpy.ops.radiosity.bake() == {"FINISHED"}
+        copies = [o for o in bpy.data.objects if o.get("radiosity_bake_copy")]
+        assert [o.get("radiosity_source") for o in copies] == ["Twin"]
+        assert twin.hide_viewport and not floor.hide_viewport
+        assert ATTR in floor.data.color_attributes

@@ -425,7 +425,7 @@ class BakeSession:
                 # attribute on the originals replaces them (and they are shown again).
                 copy_tag, _hidden, _prev, source_tag = _tags()
                 sources = {t.name for t in self.targets}
-                old = [o for o in bpy.data.objects
+                old = [o.name for o in bpy.data.objects
                        if o.get(copy_tag) == name and o.get(source_tag) in sources]
                 in_place_warnings = []
                 written = list(attributes.write_corner_colors(
@@ -447,6 +447,9 @@ class BakeSession:
                                          if "needs a baked copy" not in w]
                     written += [o.name for o in copies]
                 warnings += in_place_warnings
+                # (by name: making the new copies may already have replaced some)
+                old = [o for o in map(bpy.data.objects.get, old)
+                       if o is not None and o.get(copy_tag) == name and o not in copies]
                 if old:
                     attributes.clear_bake(old, name)
                 for mesh in self.meshes:
