@@ -368,3 +368,52 @@ def test_conversions_match_cycles_in_blender_43(blender43, tmp_path):
     )
     assert proc.returncode == 0 and "ALL-LIGHTS-OK" in proc.stdout, (
         proc.stdout[-3000:] + proc.stderr[-3000:])
+
+
+def test_full_bake_matches_cycles_with_interreflection():
+    """Extraction → core → write_corner_colors against a Cycles bake with 16 bounces:
+    an area light over a floor and a wall that light each other."""
+    from radiosity_addon.blender.attributes import write_corner_colors
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.settings import BakeSettings
+
+    sc, floor = _scene()
+    sc.cycles.samples = 1024
+    sc.cycles.max_bounces = sc.cycles.diffuse_bounces = 16
+    floor.data.materials[0].node_tree.nodes["Diffuse BSDF"].inputs["Color"].default_value = (
+        0.7, 0.5, 0.3, 1.0)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0,
+                                    location=(0, 1, 1), rotation=(math.pi / 2, 0, 0))
+    wall = bpy.context.active_object
+    wall.data.materials.append(floor.data.materials[0])
+    _add_light("AREA", location=(0, -0.3, 1.2), rotation=(0.6, 0, 0), energy=30.0, size=0.5)
+    ex = _extract(floor)
+    result = bake(ex.scene, BakeSettings(seed=1))
+    assert sorted(write_corner_colors(ex, result.corner_radiance, name="RB")) == [
+        floor.data.name, wall.data.name]
+    for obj in (floor, wall):
+        me = obj.data
+        attr = me.color_attributes.new("cycles", "FLOAT_COLOR", "CORNER")
+        me.color_attributes.active_color = attr
+        for o in bpy.context.view_layer.objects:
+            o.select_set(o == obj)
+        bpy.context.view_layer.objects.active = obj
+        assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+        n = len(me.loops)
+        ours, ref = np.empty(n * 4, np.float32), np.empty(n * 4, np.float32)
+        me.attributes["RB"].data.foreach_get("color", ours)
+        me.attributes["cycles"].data.foreach_get("color", ref)
+        ours, ref = ours.reshape(-1, 4)[:, :3], ref.reshape(-1, 4)[:, :3]
+        np.testing.assert_allclose(ours.mean(axis=0), ref.mean(axis=0), rtol=0.02)
+        rel = ours / np.maximum(ref, 1e-6)
+        assert np.percentile(np.abs(rel - 1.0), 90) < 0.06, obj.name
+
+
+def test_light_nodes_count_only_when_enabled():
+    _, plane = _scene()
+    obj = _add_light("POINT", location=(0.0, 0.3, 1.0), energy=10.0, shadow_soft_size=0.0)
+    obj.data.use_nodes = True
+    obj.data.node_tree.nodes["Emission"].inputs["Strength"].default_value = 3.0
+    obj.data.use_nodes = False  # Cycles then ignores the tree
+    light, _, _ = _check(plane)
+    np.testing.assert_allclose(light.intensity, 10.0 / (4 * math.pi), rtol=1e-6)

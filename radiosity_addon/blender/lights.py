@@ -28,7 +28,13 @@ import math
 import numpy as np
 
 from ..core.scene import AreaLight, PointLight, SpotLight, SunLight
-from .materials import _linked_from, _Unsupported, active_output, image_average_linear
+from .materials import (
+    _linked_from,
+    _Unsupported,
+    active_output,
+    image_average_linear,
+    uses_nodes,
+)
 
 
 def _warn(warnings: list[str] | None, msg: str) -> None:
@@ -40,7 +46,7 @@ def _node_factor(light, warnings) -> np.ndarray:
     """Colour × strength of an Emission node feeding the light output (Cycles multiplies)."""
     one = np.ones(3)
     tree = getattr(light, "node_tree", None)
-    if tree is None or not getattr(light, "use_nodes", False):
+    if tree is None or not getattr(light, "use_nodes", False):  # not deprecated for lights
         return one
     out = active_output(tree, "ShaderNodeOutputLight")
     if out is None:
@@ -196,7 +202,7 @@ def world_sky(world, warnings: list[str] | None = None) -> np.ndarray:
     if vis is not None and not getattr(vis, "diffuse", True):
         return np.zeros(3)
     tree = world.node_tree
-    if not getattr(world, "use_nodes", True) or tree is None:
+    if not uses_nodes(world):
         return np.array(world.color[:3], dtype=np.float64)
     out = active_output(tree, "ShaderNodeOutputWorld")
     if out is None:

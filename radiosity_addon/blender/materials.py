@@ -168,6 +168,16 @@ def _closure_of(socket, notes, depth):
     return _shader(out, notes, depth + 1)
 
 
+def uses_nodes(idblock) -> bool:
+    """Whether Cycles renders ``idblock`` (material/world/light) from its node tree.
+    Blender 5 always does (``use_nodes`` is deprecated there and only warns)."""
+    import bpy
+
+    if bpy.app.version >= (5, 0, 0):
+        return idblock.node_tree is not None
+    return bool(getattr(idblock, "use_nodes", True)) and idblock.node_tree is not None
+
+
 def active_output(node_tree, idname: str = "ShaderNodeOutputMaterial"):
     """The output node Cycles renders: the active one among targets ALL/CYCLES."""
     outs = [n for n in node_tree.nodes if n.bl_idname == idname and n.target in ("ALL", "CYCLES")]
@@ -186,7 +196,7 @@ def material_response(material) -> tuple[np.ndarray, np.ndarray, str | None]:
         return np.array(DEFAULT_REFLECTANCE), np.zeros(3), None
     notes: list[str] = []
     tree = material.node_tree
-    use_nodes = getattr(material, "use_nodes", True)  # removed in Blender 6: always nodes
+    use_nodes = uses_nodes(material)
     try:
         if not use_nodes or tree is None:
             # Cycles renders a node-less material as a diffuse BSDF of the viewport colour.
