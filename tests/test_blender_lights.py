@@ -330,10 +330,16 @@ _BLENDER43_SCRIPT = textwrap.dedent("""
     import math, sys, types
     sys.path[:0] = [{repo!r}, {tests!r}]
     import bpy
+    def deco(*a, **k):  # any pytest.mark.X / pytest.mark.X(...): leave the function as is
+        return a[0] if len(a) == 1 and callable(a[0]) and not k else (lambda f: f)
+
+    class Mark:
+        def __getattr__(self, name):
+            return deco
+
     stub = types.ModuleType("pytest")
     stub.importorskip = lambda name: bpy
-    stub.mark = types.SimpleNamespace(parametrize=lambda *a, **k: (lambda f: f),
-                                      blender_binary=lambda f: f)
+    stub.mark = Mark()
     sys.modules["pytest"] = stub
     import test_blender_lights as T
     cases = [
@@ -417,3 +423,49 @@ def test_light_nodes_count_only_when_enabled():
     obj.data.use_nodes = False  # Cycles then ignores the tree
     light, _, _ = _check(plane)
     np.testing.assert_allclose(light.intensity, 10.0 / (4 * math.pi), rtol=1e-6)
+
+
+def _emissive_plane_over_receiver(facing_down: bool):
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.settings import BakeSettings
+
+    _, plane = _scene()
+    bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0, 0, 1),
+                                     rotation=(math.pi if facing_down else 0.0, 0, 0))
+    emitter = bpy.context.active_object
+    mat = bpy.data.materials.new("Glow")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Strength"].default_value = 10.0
+    nt.links.new(em.outputs[0], out.inputs["Surface"])
+    emitter.data.materials.append(mat)
+    ex = _extract(plane)
+    result = bake(ex.scene, BakeSettings(seed=1))
+    (target,) = [t for t in ex.targets if t.object_name == plane.name]
+    cycles, pts = _cycles_bake(plane)
+    ours = np.zeros_like(cycles)
+    me = plane.data
+    loop_vert = np.array([lp.vertex_index for lp in me.loops])
+    ours[loop_vert[target.loops.ravel()]] = result.corner_radiance[target.triangles()].reshape(
+        -1, 3)
+    return ours, cycles
+
+
+def test_mesh_emission_matches_cycles():
+    ours, cycles = _emissive_plane_over_receiver(facing_down=True)
+    lit = cycles[:, 0] > 0.1 * cycles[:, 0].max()
+    np.testing.assert_allclose(ours[lit], cycles[lit], rtol=0.05)
+
+
+@pytest.mark.xfail(reason="Cycles' mesh emission is two-sided; the core emits from the front "
+                          "only (SceneInput.emission), so an emitter facing away gives 0",
+                   strict=False)
+def test_mesh_emission_is_two_sided_like_cycles():
+    ours, cycles = _emissive_plane_over_receiver(facing_down=False)
+    assert cycles.max() > 0.1
+    lit = cycles[:, 0] > 0.1 * cycles[:, 0].max()
+    np.testing.assert_allclose(ours[lit], cycles[lit], rtol=0.05)

@@ -102,6 +102,9 @@ def convert_light(obj, light, matrix_world, warnings: list[str] | None = None):
         return None
     if not np.any(strength > 0.0):
         return None
+    linking = getattr(obj, "light_linking", None)
+    if linking is not None and (linking.receiver_collection or linking.blocker_collection):
+        _warn(warnings, f"Light '{name}': light linking is ignored, it lights everything")
     if not light.use_shadow:
         _warn(warnings, f"Light '{name}': 'Cast Shadow' off is not supported, it casts shadows")
     m = np.array(matrix_world, dtype=np.float64).reshape(4, 4)
