@@ -14,6 +14,7 @@ import numpy as np
 
 from .geometry import luminance, normalize, orthonormal_frames, sample_triangles
 from .raycast import RayEngine
+from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
 
 CHUNK_POINTS = 2048
@@ -90,7 +91,9 @@ class DirectLight:
         out = np.zeros((len(points), 3))
         for s in range(0, len(points), CHUNK_POINTS):
             sl = slice(s, s + CHUNK_POINTS)
-            p = _offset_origin(points[sl], geo_normals[sl], self.eps)
+            # geometry from the point itself; only the shadow rays start off the surface
+            p = points[sl]
+            self._origin = _offset_origin(p, geo_normals[sl], self.eps)
             if include_emitters and len(self.emitters):
                 out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng, mis_gather)
             for light in self.lights:
@@ -101,9 +104,14 @@ class DirectLight:
     def _emitters(self, p, n, ng, samples, rng, mis_gather):
         em = self.emitters
         m = len(p)
-        u = (np.arange(samples)[None, :] + rng.random((m, samples))) / samples
-        k = np.minimum(np.searchsorted(em.cdf, u.reshape(-1), side="right"), len(em) - 1)
-        y = sample_triangles(em.corners[k], rng.random(k.shape), rng.random(k.shape))
+        # 2-D stratified: u picks the element through the power CDF and, rescaled inside
+        # that element's interval, is also its first surface coordinate
+        uv = stratified_2d(samples, rng, m).reshape(-1, 2)
+        u = uv[:, 0]
+        k = np.minimum(np.searchsorted(em.cdf, u, side="right"), len(em) - 1)
+        lo = np.where(k > 0, em.cdf[np.maximum(k - 1, 0)], 0.0)
+        uu = np.clip((u - lo) / np.maximum(em.cdf[k] - lo, 1e-30), 0.0, 1.0 - 1e-12)
+        y = sample_triangles(em.corners[k], uu, uv[:, 1])
         pr = np.repeat(p, samples, axis=0)
         d = y - pr
         r2 = np.einsum("ij,ij->i", d, d)
@@ -123,7 +131,8 @@ class DirectLight:
             f *= wgt[:, None]
         idx = np.nonzero(ok)[0]
         if len(idx):
-            blocked = self.engine.occluded(pr[idx], w[idx], r[idx] * (1.0 - 1e-4) - self.eps)
+            o = np.repeat(self._origin, samples, axis=0)[idx]
+            blocked = self.engine.occluded(o, w[idx], r[idx] * (1.0 - 1e-4) - 2 * self.eps)
             f[idx[blocked]] = 0.0
         return f.reshape(m, samples, 3).sum(axis=1) / samples
 
@@ -142,11 +151,13 @@ class DirectLight:
         return gather * p_bsdf / (gather * p_bsdf + light_samples * p_light)
 
     # -- light sources -----------------------------------------------------------------
-    def _visible(self, p, w, dist, ok):
+    def _visible(self, count, w, dist, ok):
+        """Shadow rays from the offset origins (``count`` rays per point)."""
         idx = np.nonzero(ok)[0]
         vis = ok.copy()
         if len(idx):
-            vis[idx[self.engine.occluded(p[idx], w[idx], dist[idx] - self.eps)]] = False
+            o = np.repeat(self._origin, count, axis=0)[idx]
+            vis[idx[self.engine.occluded(o, w[idx], dist[idx] - 2 * self.eps)]] = False
         return vis
 
     def _light(self, light, p, n, ng, samples, rng):
@@ -174,7 +185,7 @@ class DirectLight:
             if isinstance(light, SpotLight):
                 e = e * spot_factor(light, -w)
                 ok &= e > 0
-            e = e * self._visible(pr, w, dist, ok)
+            e = e * self._visible(count, w, dist, ok)
             return (e.reshape(m, count).mean(axis=1))[:, None] * np.asarray(light.intensity, float)
         if isinstance(light, AreaLight):
             return self._area(light, p, n, ng, samples, rng)
@@ -196,14 +207,13 @@ class DirectLight:
         cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
         cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
         ok = (cos_r > 0) & (cos_g > 0)
-        vis = self._visible(pr, w, np.full(len(pr), np.inf), ok)
+        vis = self._visible(count, w, np.full(len(pr), np.inf), ok)
         e = np.where(vis, cos_r, 0.0)
         return e.reshape(m, count).mean(axis=1)[:, None] * np.asarray(light.irradiance, float)
 
     def _area(self, light: AreaLight, p, n, ng, samples, rng):
         m = len(p)
-        uv = (np.arange(samples)[None, :] + rng.random((m, samples))) / samples
-        uv = np.stack([uv.reshape(-1), rng.random(m * samples)], axis=1)
+        uv = stratified_2d(samples, rng, m).reshape(-1, 2)
         au = np.asarray(light.axis_u, float)
         av = np.asarray(light.axis_v, float)
         if light.shape == "DISK":
@@ -226,5 +236,5 @@ class DirectLight:
         cos_l = -(w @ normalize(np.asarray(light.normal, float)))
         ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
         g = np.where(ok, cos_r * cos_l / np.maximum(r2, 1e-30), 0.0) * area
-        g = g * self._visible(pr, w, dist, ok)
+        g = g * self._visible(samples, w, dist, ok)
         return g.reshape(m, samples).mean(axis=1)[:, None] * np.asarray(light.radiance, float)

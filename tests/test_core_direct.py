@@ -1,0 +1,133 @@
+"""Direct light at vertices against closed forms."""
+
+import numpy as np
+import pytest
+from scenes import grid_quad
+
+from radiosity_addon.core.job import bake
+from radiosity_addon.core.scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
+from radiosity_addon.core.settings import BakeSettings
+
+RHO = 0.8
+
+
+def floor(size=2.0, cuts=8, extra=None):
+    v, t = grid_quad(
+        [
+            (-size / 2, -size / 2, 0),
+            (size / 2, -size / 2, 0),
+            (size / 2, size / 2, 0),
+            (-size / 2, size / 2, 0),
+        ],
+        cuts,
+    )
+    return SceneInput(v, t, np.zeros(len(t), np.int64), np.array([[RHO] * 3]), np.zeros((1, 3)))
+
+
+def vertex_values(sc, res):
+    out = np.zeros((len(sc.vertices), 3))
+    out[sc.triangles.reshape(-1)] = res.corner_radiance.reshape(-1, 3)
+    return out
+
+
+def test_point_light_inverse_square_cosine():
+    sc = floor()
+    p = np.array([0.3, -0.2, 1.0])
+    sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
+    res = bake(sc, BakeSettings(max_element_size=0.5))
+    d = p - sc.vertices
+    r = np.linalg.norm(d, axis=1)
+    want = RHO / np.pi * ((d[:, 2] / r) / r**2)[:, None] * np.array([[5.0, 2.0, 1.0]])
+    assert np.allclose(vertex_values(sc, res), want, rtol=2e-3)
+
+
+def test_spot_light_cone():
+    sc = floor(cuts=16)
+    light = SpotLight(
+        np.array([0, 0, 1.0]),
+        np.array([0, 0, -1.0]),
+        np.array([3.0] * 3),
+        cos_half_angle=np.cos(np.radians(20)),
+        blend=0.0,
+    )
+    sc.lights = [light]
+    got = vertex_values(sc, bake(sc, BakeSettings(max_element_size=0.5)))[:, 0]
+    d = light.position - sc.vertices
+    r = np.linalg.norm(d, axis=1)
+    inside = (d[:, 2] / r) > np.cos(np.radians(20))
+    want = np.where(inside, RHO / np.pi * 3.0 * (d[:, 2] / r) / r**2, 0.0)
+    assert inside.sum() > 5 and (~inside).sum() > 5
+    assert np.allclose(got, want, rtol=2e-3, atol=1e-12)
+
+
+def test_sun_lambert_and_shadow():
+    sc = floor()
+    # a small blocker plate above the middle, facing down and up
+    v, t = grid_quad([(-0.2, -0.2, 0.5), (-0.2, 0.2, 0.5), (0.2, 0.2, 0.5), (0.2, -0.2, 0.5)], 1)
+    sc.vertices = np.concatenate([sc.vertices, v])
+    sc.triangles = np.concatenate([sc.triangles, t + len(sc.vertices) - len(v)])
+    sc.tri_material = np.zeros(len(sc.triangles), np.int64)
+    sun = np.array([0.0, 0.0, 1.0])
+    sc.lights = [SunLight(sun, np.array([4.0, 4.0, 4.0]))]
+    res = bake(sc, BakeSettings(max_element_size=0.5))
+    vals = vertex_values(sc, res)[:81, 0]
+    xy = sc.vertices[:81, :2]
+    shadow = (np.abs(xy) < 0.19).all(axis=1)
+    lit = (np.abs(xy) > 0.21).any(axis=1)
+    direct = RHO / np.pi * 4.0
+    # lit: direct plus a little light bounced off the plate's underside (which sees the floor)
+    assert np.all(vals[lit] >= direct * (1 - 1e-9))
+    assert np.all(vals[shadow] < 0.2 * direct)
+
+
+def rect_corner_ff(a, b, c):
+    """Differential area to a parallel rectangle a×b at height c, corner above it."""
+    x, y = a / c, b / c
+    return (
+        x / np.sqrt(1 + x * x) * np.arctan(y / np.sqrt(1 + x * x))
+        + y / np.sqrt(1 + y * y) * np.arctan(x / np.sqrt(1 + y * y))
+    ) / (2 * np.pi)
+
+
+def test_emitting_square_matches_the_rectangle_form_factor():
+    # a 1×1 emitting square 0.5 above the centre of a large floor, facing down
+    sc = floor(size=4.0, cuts=8)
+    v, t = grid_quad([(-0.5, -0.5, 0.5), (-0.5, 0.5, 0.5), (0.5, 0.5, 0.5), (0.5, -0.5, 0.5)], 2)
+    n0 = len(sc.vertices)
+    sc.vertices = np.concatenate([sc.vertices, v])
+    sc.triangles = np.concatenate([sc.triangles, t + n0])
+    sc.tri_material = np.concatenate([np.zeros(128, np.int64), np.ones(len(t), np.int64)])
+    sc.reflectance = np.array([[RHO] * 3, [0.0] * 3])
+    sc.emission = np.array([[0.0] * 3, [10.0] * 3])
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=256, seed=2))
+    centre = int(np.argmin(np.linalg.norm(sc.vertices[:n0], axis=1)))
+    got = vertex_values(sc, res)[centre, 0]
+    # the emitter is black (ρ = 0): nothing bounces back; floor sees only the square
+    want = RHO * 10.0 * 4 * rect_corner_ff(0.5, 0.5, 0.5)
+    assert got == pytest.approx(want, rel=0.01)
+
+
+def test_area_light_is_a_rectangle_emitter():
+    sc = floor(size=4.0, cuts=8)
+    sc.lights = [
+        AreaLight(
+            np.array([0, 0, 0.5]),
+            np.array([0, 0, -1.0]),
+            np.array([1.0, 0, 0]),
+            np.array([0, 1.0, 0]),
+            1.0,
+            1.0,
+            np.array([10.0] * 3),
+        )
+    ]
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=256, seed=2))
+    centre = int(np.argmin(np.linalg.norm(sc.vertices, axis=1)))
+    want = RHO * 10.0 * 4 * rect_corner_ff(0.5, 0.5, 0.5)
+    assert vertex_values(sc, res)[centre, 0] == pytest.approx(want, rel=0.01)
+
+
+def test_uniform_sky_on_an_open_plane():
+    sc = floor()
+    sc.sky = np.array([0.5, 0.6, 0.7])
+    res = bake(sc, BakeSettings(max_element_size=0.5))
+    assert np.allclose(res.corner_radiance, RHO * sc.sky, rtol=1e-9)

@@ -1,0 +1,215 @@
+"""Progressive shooting against closed forms, conservation laws and full-matrix gathering."""
+
+import numpy as np
+import pytest
+from scenes import assemble, closed_box, cornell_box
+
+from radiosity_addon.core.errors import BakeCancelled, BakeInputError
+from radiosity_addon.core.gathering import form_factor_rows, gather_solve
+from radiosity_addon.core.job import BakeJob, bake
+from radiosity_addon.core.raycast import make_engine
+from radiosity_addon.core.scene import SceneInput
+from radiosity_addon.core.settings import BakeSettings
+
+COARSE = BakeSettings(max_element_size=0.25, refinement_passes=0, gather_rays=256)
+
+
+def face_means(job, values, faces):
+    """Area-weighted mean of element values per input face group (2 triangles per cell)."""
+    m = job.mesh
+    f = faces[job._sel[m.source]]
+    w = m.area
+    return np.stack(
+        [(values[f == k] * w[f == k, None]).sum(0) / w[f == k].sum() for k in range(f.max() + 1)]
+    )
+
+
+def run(scene, settings):
+    job = BakeJob(scene, settings)
+    while not job.step(1.0):
+        pass
+    return job, job.result()
+
+
+def test_white_furnace():
+    # closed enclosure, uniform ρ and E everywhere: L = E / (1 - ρ)
+    rho, e = 0.6, 1.0
+    job, res = run(closed_box(cuts=2, rho=rho, emission=e), COARSE)
+    want = e / (1 - rho)
+    # the output (vertex values) everywhere; the element solution per face
+    assert np.allclose(res.corner_radiance, want, rtol=0.01)
+    faces = np.repeat(np.arange(6), 8)
+    assert np.allclose(face_means(job, res.element_radiance, faces), want, rtol=0.01)
+
+
+def test_energy_is_conserved_in_a_closed_box():
+    # emitted flux = absorbed flux once converged (nothing escapes a closed box)
+    sc = closed_box(cuts=4, rho=0.5, emission=0.0)
+    sc.reflectance = np.array([[0.5, 0.5, 0.5], [0.8, 0.3, 0.1], [0.7, 0.7, 0.7]])
+    sc.emission = np.array([[0, 0, 0], [0, 0, 0], [10.0, 10.0, 10.0]])
+    sc.tri_material = np.zeros(len(sc.triangles), np.int64)
+    sc.tri_material[32:64] = 1  # second face coloured
+    sc.tri_material[:2] = 2  # one small cell emits
+    job, res = run(sc, BakeSettings(max_element_size=0.2, convergence=1e-5))
+    m = job.mesh
+    rho = job.rho_e
+    refl = res.element_radiance - job.emit_e
+    emitted = np.pi * (job.emit_e * m.area[:, None]).sum(0)
+    absorbed = (np.pi * refl / np.maximum(rho, 1e-9) * (1 - rho) * m.area[:, None]).sum(0)
+    assert absorbed == pytest.approx(emitted, rel=0.01)
+
+
+def small_room():
+    """Open-fronted box, red and green sides, a ceiling emitter: small enough to gather."""
+    s = 1.0
+    quads = [
+        ([(0, 0, 0), (0, 0, s), (s, 0, s), (s, 0, 0)], "white", 2),  # floor y=0 up
+        ([(0, s, 0), (s, s, 0), (s, s, s), (0, s, s)], "white", 2),  # ceiling down
+        ([(0, 0, s), (0, s, s), (s, s, s), (s, 0, s)], "white", 2),  # back z=s, faces -z
+        ([(0, 0, 0), (0, s, 0), (0, s, s), (0, 0, s)], "red", 2),  # x=0 faces +x
+        ([(s, 0, 0), (s, 0, s), (s, s, s), (s, s, 0)], "green", 2),  # x=s faces -x
+        ([(0.4, 0.99, 0.4), (0.6, 0.99, 0.4), (0.6, 0.99, 0.6), (0.4, 0.99, 0.6)], "light", 1),
+    ]
+    mats = {
+        "white": ((0.7, 0.7, 0.7), (0, 0, 0)),
+        "red": ((0.7, 0.1, 0.1), (0, 0, 0)),
+        "green": ((0.1, 0.7, 0.1), (0, 0, 0)),
+        "light": ((0.0, 0.0, 0.0), (20.0, 20.0, 20.0)),
+    }
+    sc = assemble(quads, mats)
+    faces = np.repeat(np.arange(6), [8, 8, 8, 8, 8, 2])
+    return sc, faces
+
+
+def test_shooting_equals_gathering():
+    # Both solve L = L_direct + ρ F L on the same elements: progressive shooting with
+    # random hemi-cubes against Gauss–Seidel on a separately ray-cast full F matrix.
+    sc, faces = small_room()
+    job, res = run(
+        sc,
+        BakeSettings(
+            max_element_size=0.2, refinement_passes=0, convergence=1e-6, hemicube_resolution=64
+        ),
+    )
+    m = job.mesh
+    f = form_factor_rows(
+        m, make_engine(m.corners), np.arange(len(m)), 64, 8, np.random.default_rng(5)
+    )
+    ref = gather_solve(f, job.rho_e, job.element_direct[:, 0])
+    got = face_means(job, job.shooter.L[:, 0], faces)
+    want = face_means(job, ref, faces)
+    assert np.allclose(got[:5], want[:5], rtol=0.01)
+    # and the light really went round: bounced light is a sizeable part of the total
+    direct = face_means(job, job.element_direct[:, 0], faces)
+    assert (got[:5].sum() - direct[:5].sum()) > 0.3 * direct[:5].sum()
+
+
+def test_jacobi_and_gauss_seidel_agree():
+    sc, _ = small_room()
+    job = BakeJob(sc, BakeSettings(max_element_size=0.25, refinement_passes=0))
+    next(job._it)
+    job.step(0.01)
+    m = job.mesh
+    f = form_factor_rows(
+        m, make_engine(m.corners), np.arange(len(m)), 16, 1, np.random.default_rng(0)
+    )
+    a = gather_solve(f, job.rho_e, job.emit_e, method="jacobi")
+    b = gather_solve(f, job.rho_e, job.emit_e, method="gauss-seidel")
+    assert np.allclose(a, b, rtol=1e-5)
+
+
+def test_colour_bleeds_from_the_walls():
+    sc = cornell_box(cuts=8)
+    _, res = run(sc, BakeSettings(max_element_size=0.05))
+    v = sc.vertices[sc.triangles]  # corner positions, metres, y up; red wall at x≈0.556
+    floor = np.abs(v[..., 1]) < 1e-6
+    red_side = floor & (v[..., 0] > 0.45)
+    green_side = floor & (v[..., 0] < 0.1)
+    c = res.corner_radiance
+    red_ratio = c[red_side][:, 0].mean() / c[red_side][:, 1].mean()
+    green_ratio = c[green_side][:, 0].mean() / c[green_side][:, 1].mean()
+    assert red_ratio > 1.15 * green_ratio
+
+
+def test_deterministic_for_a_seed():
+    sc = cornell_box(cuts=4)
+    s = BakeSettings(max_element_size=0.08, seed=3)
+    a = bake(sc, s).corner_radiance
+    b = bake(sc, s).corner_radiance
+    c = bake(sc, BakeSettings(max_element_size=0.08, seed=4)).corner_radiance
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_cancel_and_partial_preview():
+    sc = cornell_box(cuts=4)
+    calls = []
+
+    def progress(p):
+        calls.append(p)
+        return len(calls) < 2
+
+    with pytest.raises(BakeCancelled):
+        bake(sc, BakeSettings(max_element_size=0.05), progress)
+    job = BakeJob(sc, BakeSettings(max_element_size=0.05))
+    first = job.preview_corners()
+    for _ in range(6):
+        job.step(0.05)
+        pv = job.preview_corners()
+        assert pv.shape == (len(sc.triangles), 3, 3)
+        assert np.isfinite(pv).all() and (pv >= 0).all()
+    assert job.progress.unshot_fraction <= 1.0
+    assert not np.array_equal(first, pv)
+    job.close()
+
+
+def test_ambient_term_brings_partial_solutions_close():
+    sc = cornell_box(cuts=4)
+    settings = BakeSettings(max_element_size=0.05)
+    final = bake(sc, settings).corner_radiance
+    job = BakeJob(sc, settings)
+    while job.stage != "shooting":
+        job.step(0.01)
+    job.step(0.05)
+    with_ambient = job.preview_corners()
+    amb = job.shooter.ambient()
+    without = with_ambient - job.samples.reflectance[job.corner_sample] * amb
+    err = lambda x: np.abs(x - final).mean()  # noqa: E731
+    assert err(with_ambient) < err(without)
+    job.close()
+
+
+@pytest.mark.parametrize("bad", ["nan", "nolight", "empty"])
+def test_bad_input_is_refused_with_a_message(bad):
+    sc = cornell_box(cuts=2)
+    if bad == "nan":
+        sc.vertices = sc.vertices.copy()
+        sc.vertices[3, 1] = np.nan
+    elif bad == "nolight":
+        sc.emission = np.zeros_like(sc.emission)
+    else:
+        sc = SceneInput(
+            np.zeros((0, 3)),
+            np.zeros((0, 3), np.int64),
+            np.zeros(0, np.int64),
+            np.zeros((1, 3)),
+            np.zeros((1, 3)),
+        )
+    with pytest.raises(BakeInputError) as e:
+        BakeJob(sc)
+    assert len(str(e.value)) > 10
+
+
+def test_same_picture_at_any_scale():
+    # 1 mm and 10 km across: precision and ray offsets scale with the scene
+    base = cornell_box(cuts=4)
+    s = BakeSettings(seed=1)
+    out = []
+    for scale in (1e-3 / 0.56, 1.0, 1e4 / 0.56):
+        sc = cornell_box(cuts=4)
+        sc.vertices = base.vertices * scale + 5.0 * scale
+        out.append(bake(sc, s).corner_radiance)
+    for other in (out[0], out[2]):
+        rel = np.sqrt(((other - out[1]) ** 2).mean()) / out[1].mean()
+        assert rel < 0.02  # same picture up to sampling noise
+        assert other.mean() == pytest.approx(out[1].mean(), rel=0.005)
