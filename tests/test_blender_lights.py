@@ -425,6 +425,9 @@ def test_light_nodes_count_only_when_enabled():
     np.testing.assert_allclose(light.intensity, 10.0 / (4 * math.pi), rtol=1e-6)
 
 
+LIGHT_SAMPLES = 256
+
+
 def _emissive_plane_over_receiver(facing_down: bool):
     from radiosity_addon.core.job import bake
     from radiosity_addon.core.settings import BakeSettings
@@ -443,8 +446,9 @@ def _emissive_plane_over_receiver(facing_down: bool):
     em.inputs["Strength"].default_value = 10.0
     nt.links.new(em.outputs[0], out.inputs["Surface"])
     emitter.data.materials.append(mat)
+    bpy.context.scene.cycles.samples = 2048  # a small mesh light is noisy in Cycles
     ex = _extract(plane)
-    result = bake(ex.scene, BakeSettings(seed=1))
+    result = bake(ex.scene, BakeSettings(seed=1, light_samples=LIGHT_SAMPLES))
     (target,) = [t for t in ex.targets if t.object_name == plane.name]
     cycles, pts = _cycles_bake(plane)
     ours = np.zeros_like(cycles)
@@ -455,10 +459,17 @@ def _emissive_plane_over_receiver(facing_down: bool):
     return ours, cycles
 
 
+def _assert_close_to_cycles(ours, cycles):
+    """Both are Monte Carlo estimates: the means agree tightly, single vertices loosely."""
+    lit = cycles[:, 0] > 0.1 * cycles[:, 0].max()
+    np.testing.assert_allclose(ours[lit].mean(axis=0), cycles[lit].mean(axis=0), rtol=0.02)
+    rel = np.abs(ours[lit] / cycles[lit] - 1.0)
+    assert np.percentile(rel, 90) < 0.05 and rel.max() < 0.12, (rel.max(), np.median(rel))
+
+
 def test_mesh_emission_matches_cycles():
     ours, cycles = _emissive_plane_over_receiver(facing_down=True)
-    lit = cycles[:, 0] > 0.1 * cycles[:, 0].max()
-    np.testing.assert_allclose(ours[lit], cycles[lit], rtol=0.05)
+    _assert_close_to_cycles(ours, cycles)
 
 
 @pytest.mark.xfail(reason="Cycles' mesh emission is two-sided; the core emits from the front "
@@ -467,5 +478,4 @@ def test_mesh_emission_matches_cycles():
 def test_mesh_emission_is_two_sided_like_cycles():
     ours, cycles = _emissive_plane_over_receiver(facing_down=False)
     assert cycles.max() > 0.1
-    lit = cycles[:, 0] > 0.1 * cycles[:, 0].max()
-    np.testing.assert_allclose(ours[lit], cycles[lit], rtol=0.05)
+    _assert_close_to_cycles(ours, cycles)
