@@ -44,8 +44,19 @@ def clear_file() -> bpy.types.Scene:
     scene = bpy.data.scenes[0]
     if bpy.context.window is not None:
         bpy.context.window.scene = scene
-    for coll_name in ("objects", "meshes", "materials", "lights", "cameras", "worlds",
-                      "collections", "node_groups", "images", "textures", "curves"):
+    for coll_name in (
+        "objects",
+        "meshes",
+        "materials",
+        "lights",
+        "cameras",
+        "worlds",
+        "collections",
+        "node_groups",
+        "images",
+        "textures",
+        "curves",
+    ):
         ids = list(getattr(bpy.data, coll_name))
         if ids:
             bpy.data.batch_remove(ids)
@@ -212,7 +223,7 @@ def _segment_params(breaks, h):
     and subdivisions no longer than h."""
     total = breaks[-1] - breaks[0]
     out = [0.0]
-    for a, b in zip(breaks[:-1], breaks[1:]):
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
         n = max(1, math.ceil((b - a) / h - 1e-9))
         out += [((a - breaks[0]) + (b - a) * i / n) / total for i in range(1, n + 1)]
     out[-1] = 1.0
@@ -256,8 +267,13 @@ class MeshBuilder:
         for v in vs:
             row = []
             for u in us:
-                p = tuple((1 - u) * (1 - v) * c0[k] + u * (1 - v) * c1[k]
-                          + u * v * c2[k] + (1 - u) * v * c3[k] for k in range(3))
+                p = tuple(
+                    (1 - u) * (1 - v) * c0[k]
+                    + u * (1 - v) * c1[k]
+                    + u * v * c2[k]
+                    + (1 - u) * v * c3[k]
+                    for k in range(3)
+                )
                 row.append(p)
             idx.append(row)
         ids = [[None] * len(us) for _ in vs]
@@ -410,7 +426,10 @@ def cornell_quads():
     """{object name: [quads in Cornell mm]} with windings fixed: walls/floor/ceiling face
     the box centre, block faces point out of their block, the light faces down (-y)."""
     out = {name: [orient(q, toward=CORNELL_CENTER_MM)] for name, q in CORNELL_SURFACES_MM.items()}
-    for name, quads in (("short_block", CORNELL_SHORT_BLOCK_MM), ("tall_block", CORNELL_TALL_BLOCK_MM)):
+    for name, quads in (
+        ("short_block", CORNELL_SHORT_BLOCK_MM),
+        ("tall_block", CORNELL_TALL_BLOCK_MM),
+    ):
         pts = [p for q in quads for p in q]
         c = centroid(pts)
         c = (c[0], 0.5 * max(p[1] for p in pts), c[2])
@@ -438,8 +457,13 @@ def build_cornell_box(cuts: int) -> None:
         obj = mb.to_object(name, [mats[mat_of.get(name, "white")]])
         if name == "light":
             obj["one_sided"] = True
-    add_camera("camera", cornell_to_blender(CORNELL_CAMERA_MM), lens=CORNELL_CAMERA_LENS_MM,
-               sensor=CORNELL_CAMERA_SENSOR_MM, rotation=(math.pi / 2, 0.0, math.pi))
+    add_camera(
+        "camera",
+        cornell_to_blender(CORNELL_CAMERA_MM),
+        lens=CORNELL_CAMERA_LENS_MM,
+        sensor=CORNELL_CAMERA_SENSOR_MM,
+        rotation=(math.pi / 2, 0.0, math.pi),
+    )
 
 
 # --------------------------------------------------------------------------- window room
@@ -491,8 +515,9 @@ def build_window_room(cuts: int) -> None:
     add_box("sofa", (0.5, 4.2, 0.0), (2.2, 4.9, 0.6), h / 2, [m_fabric])
 
     # Sun through the window: travelling +x (into the room), slightly +y, downward.
-    sun = add_light("sun", "SUN", (-2.0, 2.6, 4.0), 4.0, color=(1.0, 0.95, 0.88),
-                    angle=math.radians(0.53))
+    sun = add_light(
+        "sun", "SUN", (-2.0, 2.6, 4.0), 4.0, color=(1.0, 0.95, 0.88), angle=math.radians(0.53)
+    )
     d = Vector((0.72, 0.25, -0.65)).normalized()
     sun.rotation_euler = d.to_track_quat("-Z", "Y").to_euler()
 
@@ -540,12 +565,30 @@ def build_lights_showcase(cuts: int) -> None:
     add_box("cube", (-0.4, 0.2, 0.0), (0.4, 1.0, 0.8), h / 3, [m_white])
     add_box("pillar", (1.3, 0.0, 0.0), (1.9, 0.6, 1.4), h / 3, [m_blue])
 
-    add_light("point", "POINT", (-1.5, -0.3, 1.7), 80.0, color=(1.0, 0.85, 0.7),
-              shadow_soft_size=0.05)
-    add_light("spot", "SPOT", (0.0, -0.6, 3.2), 600.0, target=(0.0, 0.6, 0.0),
-              spot_size=math.radians(45.0), spot_blend=0.3, shadow_soft_size=0.05)
-    add_light("area", "AREA", (1.6, -0.9, 2.4), 80.0, color=(0.8, 0.9, 1.0),
-              target=(1.6, 0.3, 0.7), shape="RECTANGLE", size=1.0, size_y=0.6)
+    add_light(
+        "point", "POINT", (-1.5, -0.3, 1.7), 80.0, color=(1.0, 0.85, 0.7), shadow_soft_size=0.05
+    )
+    add_light(
+        "spot",
+        "SPOT",
+        (0.0, -0.6, 3.2),
+        600.0,
+        target=(0.0, 0.6, 0.0),
+        spot_size=math.radians(45.0),
+        spot_blend=0.3,
+        shadow_soft_size=0.05,
+    )
+    add_light(
+        "area",
+        "AREA",
+        (1.6, -0.9, 2.4),
+        80.0,
+        color=(0.8, 0.9, 1.0),
+        target=(1.6, 0.3, 0.7),
+        shape="RECTANGLE",
+        size=1.0,
+        size_y=0.6,
+    )
 
     add_camera("camera", (0.0, -6.0, 2.2), lens=35.0, target=(0.0, 0.5, 0.7))
 
@@ -596,8 +639,13 @@ def build_instances_modifiers(cuts: int) -> None:
     surface("floor", [(-3, -3, 0), (3, -3, 0), (3, 2.5, 0), (-3, 2.5, 0)], m_floor)
     surface("back_wall", [(-3, 2.5, 0), (3, 2.5, 0), (3, 2.5, 3), (-3, 2.5, 3)], m_wall)
     mb = MeshBuilder()
-    mb.quad(orient([(-0.75, -0.75, 2.8), (0.75, -0.75, 2.8), (0.75, 0.75, 2.8), (-0.75, 0.75, 2.8)],
-                   direction=(0, 0, -1)), 4)
+    mb.quad(
+        orient(
+            [(-0.75, -0.75, 2.8), (0.75, -0.75, 2.8), (0.75, 0.75, 2.8), (-0.75, 0.75, 2.8)],
+            direction=(0, 0, -1),
+        ),
+        4,
+    )
     panel = mb.to_object("light_panel", [m_panel])
     panel.location = (0.0, -0.3, 0.0)
     panel["one_sided"] = True
@@ -645,8 +693,10 @@ def build_instances_modifiers(cuts: int) -> None:
     for q in box_quads((-0.1, -0.1, 0.4), (0.1, 0.1, 0.6), bottom=True):
         mb.quad(q, 1)
     mb.to_object("prop_cap", [m_blue], collection=props)
-    for name, loc, rot in (("prop_set_instance_a", (0.2, 0.9, 0.0), 0.3),
-                           ("prop_set_instance_b", (0.9, 0.3, 0.0), -0.5)):
+    for name, loc, rot in (
+        ("prop_set_instance_a", (0.2, 0.9, 0.0), 0.3),
+        ("prop_set_instance_b", (0.9, 0.3, 0.0), -0.5),
+    ):
         empty = link_object(name, None)
         empty.instance_type = "COLLECTION"
         empty.instance_collection = props
@@ -666,8 +716,10 @@ def build_instances_modifiers(cuts: int) -> None:
     # Negative scale: an asymmetric wedge, mirrored in x.
     wedge = bpy.data.meshes.new("wedge")
     wedge.from_pydata(
-        [(0, 0, 0), (0.8, 0, 0), (0, 0, 0.6), (0, 0.5, 0), (0.8, 0.5, 0), (0, 0.5, 0.6)], [],
-        [(0, 1, 2), (3, 5, 4), (0, 3, 4, 1), (1, 4, 5, 2), (0, 2, 5, 3)])
+        [(0, 0, 0), (0.8, 0, 0), (0, 0, 0.6), (0, 0.5, 0), (0.8, 0.5, 0), (0, 0.5, 0.6)],
+        [],
+        [(0, 1, 2), (3, 5, 4), (0, 3, 4, 1), (1, 4, 5, 2), (0, 2, 5, 3)],
+    )
     wedge.materials.append(m_yellow)
     wobj = link_object("mirrored_wedge", wedge)
     wobj.location = (2.4, -0.9, 0.0)
@@ -705,14 +757,19 @@ _BUILDERS = {
 
 def main(argv=None) -> int:
     if argv is None:
-        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+        argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
     ap = argparse.ArgumentParser(prog="build_samples.py", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--only", choices=SCENE_NAMES, action="append",
-                    help="build only this scene (repeatable)")
-    ap.add_argument("--cuts", type=int, default=DEFAULT_CUTS,
-                    help=f"mesh density (default {DEFAULT_CUTS}); a non-default value adds "
-                         "_cutsN to the file names")
+    ap.add_argument(
+        "--only", choices=SCENE_NAMES, action="append", help="build only this scene (repeatable)"
+    )
+    ap.add_argument(
+        "--cuts",
+        type=int,
+        default=DEFAULT_CUTS,
+        help=f"mesh density (default {DEFAULT_CUTS}); a non-default value adds "
+        "_cutsN to the file names",
+    )
     args = ap.parse_args(argv)
     for name in args.only or SCENE_NAMES:
         suffix = "" if args.cuts == DEFAULT_CUTS else f"_cuts{args.cuts}"

@@ -131,3 +131,36 @@ def test_uniform_sky_on_an_open_plane():
     sc.sky = np.array([0.5, 0.6, 0.7])
     res = bake(sc, BakeSettings(max_element_size=0.5))
     assert np.allclose(res.corner_radiance, RHO * sc.sky, rtol=1e-9)
+
+
+def folded_plane(angle_deg):
+    """Two unit quads meeting at x = 0, the second tilted by ``angle_deg`` (negative: a
+    convex fold, so the faces do not light each other)."""
+    a = np.radians(angle_deg)
+    v = np.array(
+        [
+            [-1, 0, 0],
+            [0, 0, 0],
+            [0, 1, 0],
+            [-1, 1, 0],
+            [np.cos(a), 0, np.sin(a)],
+            [np.cos(a), 1, np.sin(a)],
+        ],
+        float,
+    )
+    t = np.array([[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]])
+    sc = SceneInput(v, t, np.zeros(4, np.int64), np.array([[RHO] * 3]), np.zeros((1, 3)))
+    sc.lights = [SunLight(np.array([-0.6, 0.0, 0.8]), np.array([3.0] * 3))]
+    return sc
+
+
+@pytest.mark.parametrize("fold, shared", [(-20, True), (-60, False)])
+def test_crease_angle_decides_shared_vertex_values(fold, shared):
+    sc = folded_plane(fold)
+    res = bake(sc, BakeSettings(crease_angle=np.radians(30), max_element_size=0.5))
+    # vertex 1 (on the fold) as seen from the flat face and from the tilted face
+    flat = res.corner_radiance[0, 1, 0]
+    tilted = res.corner_radiance[2, 0, 0]
+    assert (abs(flat - tilted) < 1e-12) == shared
+    if not shared:  # each side keeps its own Lambert value
+        assert flat == pytest.approx(RHO / np.pi * 3.0 * 0.8, rel=1e-3)

@@ -191,10 +191,10 @@ def test_every_core_setting_has_a_property(addon):
 
     props.hemicube_resolution = 32
     props.convergence = 0.01
-    props.overshoot = True
+    props.smoothing_passes = 2
     props.crease_angle = math.radians(40)
     s = props.to_core_settings()
-    assert (s.hemicube_resolution, s.convergence, s.overshoot) == (32, 0.01, True)
+    assert (s.hemicube_resolution, s.convergence, s.smoothing_passes) == (32, 0.01, 2)
     assert s.crease_angle == pytest.approx(math.radians(40), rel=1e-6)
     props.from_core_settings(BakeSettings())
     assert props.to_core_settings() == BakeSettings()

@@ -153,7 +153,9 @@ def test_cornell_materials(cornell):
     radiance = np.array(em.inputs["Color"].default_value[:3]) * em.inputs["Strength"].default_value
     assert np.allclose(radiance, [17.0, 12.0, 4.0], atol=1e-4)
     bg = node_of(cornell.world, "BACKGROUND")
-    assert np.allclose(np.array(bg.inputs["Color"].default_value[:3]) * bg.inputs["Strength"].default_value, 0)
+    assert np.allclose(
+        np.array(bg.inputs["Color"].default_value[:3]) * bg.inputs["Strength"].default_value, 0
+    )
 
 
 def test_cornell_camera_red_left_green_right(cornell):
@@ -211,8 +213,12 @@ def test_window_room_sun_sky_and_hole():
     assert area == pytest.approx(rect - (y1 - y0) * (z1 - z0), rel=1e-6)
 
     # All room surfaces face the inside of the room; the sun shines into it through +x.
-    allv = np.concatenate([world_verts(scene.objects[n]) for n in
-                           ("floor", "ceiling", "wall_window", "wall_east", "wall_north", "wall_south")])
+    allv = np.concatenate(
+        [
+            world_verts(scene.objects[n])
+            for n in ("floor", "ceiling", "wall_window", "wall_east", "wall_north", "wall_south")
+        ]
+    )
     centre = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
     for name in ("floor", "ceiling", "wall_window", "wall_east", "wall_north", "wall_south"):
         c, n = world_polys(scene.objects[name])
@@ -237,10 +243,13 @@ def test_lights_showcase_lights():
     for mat in bpy.data.materials:
         assert not any(n.type == "EMISSION" for n in mat.node_tree.nodes), mat.name
         bsdf = node_of(mat, "BSDF_PRINCIPLED")
-        assert bsdf.inputs["Emission Strength"].default_value == 0.0 or \
-            tuple(bsdf.inputs["Emission Color"].default_value)[:3] == (0, 0, 0)
+        assert bsdf.inputs["Emission Strength"].default_value == 0.0 or tuple(
+            bsdf.inputs["Emission Color"].default_value
+        )[:3] == (0, 0, 0)
     bg = node_of(scene.world, "BACKGROUND")
-    assert bg.inputs["Strength"].default_value == 0 or tuple(bg.inputs["Color"].default_value)[:3] == (0, 0, 0)
+    assert bg.inputs["Strength"].default_value == 0 or tuple(bg.inputs["Color"].default_value)[
+        :3
+    ] == (0, 0, 0)
 
 
 # --------------------------------------------------------------------------- instances
@@ -261,13 +270,22 @@ def test_instances_and_modifiers():
     assert {"SUBSURF", "ARRAY", "BEVEL", "NODES"} <= mods
     shared = [me for me in bpy.data.meshes if sum(o.data == me for o in meshes) >= 2]
     assert shared, "no linked duplicates"
-    empties = [o for o in scene.objects if o.instance_type == "COLLECTION" and o.instance_collection]
+    empties = [
+        o for o in scene.objects if o.instance_type == "COLLECTION" and o.instance_collection
+    ]
     assert len(empties) >= 1
     assert any(o.matrix_world.determinant() < 0 for o in meshes)
-    assert any(len({p.material_index for p in o.data.polygons}) == 2 and len(o.material_slots) == 2
-               for o in meshes)
+    assert any(
+        len({p.material_index for p in o.data.polygons}) == 2 and len(o.material_slots) == 2
+        for o in meshes
+    )
     assert any(len(o.material_slots) == 0 for o in meshes)
     assert any(o.type == "LIGHT" and o.data.type == "POINT" for o in scene.objects)
-    emissive = [o for o in meshes if o.material_slots and o.material_slots[0].material and any(
-        n.type == "EMISSION" for n in o.material_slots[0].material.node_tree.nodes)]
+    emissive = [
+        o
+        for o in meshes
+        if o.material_slots
+        and o.material_slots[0].material
+        and any(n.type == "EMISSION" for n in o.material_slots[0].material.node_tree.nodes)
+    ]
     assert emissive

@@ -45,6 +45,8 @@ def draw_quality(layout, context) -> None:
     col.prop(props, "hemicube_resolution", text="Hemicube")
     col.prop(props, "light_samples")
     col.prop(props, "gather_rays")
+    col.prop(props, "smoothing_passes")
+    col.prop(props, "smoothing_radius")
     col = layout.column()
     col.prop(props, "seed")
     col.prop(props, "threads")
@@ -75,7 +77,6 @@ def draw_convergence(layout, context) -> None:
     col.prop(props, "convergence")
     col.prop(props, "max_shots")
     col.prop(props, "time_limit")
-    col.prop(props, "overshoot")
 
 
 def draw_output(layout, context) -> None:

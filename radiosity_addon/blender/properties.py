@@ -161,11 +161,17 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         default=_D.time_limit, min=0.0, soft_max=3600.0, subtype="TIME_ABSOLUTE",
         unit="TIME_ABSOLUTE",
     )
-    overshoot: BoolProperty(
-        name="Overshooting",
-        description="Shoot a little more than the current light to converge in fewer "
-        "steps (Southwell over-relaxation)",
-        default=_D.overshoot,
+    smoothing_passes: IntProperty(
+        name="Bounce Smoothing",
+        description="Pool bounced light between neighbouring vertices of dense meshes, this "
+        "many times (0 = off). Never blurs shadows from lights; stops near contacts",
+        default=_D.smoothing_passes, min=0, soft_max=8, max=64,
+    )
+    smoothing_radius: FloatProperty(
+        name="Smoothing Reach",
+        description="How far bounced light is pooled, as a fraction of the distance to the "
+        "surfaces a vertex sees",
+        default=_D.smoothing_radius, min=0.0, soft_max=1.0, max=10.0, subtype="FACTOR",
     )
 
     # --- Scope and sources --------------------------------------------------------------

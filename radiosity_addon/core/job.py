@@ -27,6 +27,7 @@ from .vertex import (
     corner_samples,
     element_vertex_samples,
     match_vertices,
+    smooth_indirect,
     vertex_average,
 )
 
@@ -204,7 +205,7 @@ class BakeJob:
             )
         if not self.valid.any():
             raise BakeInputError("Nothing to bake: every face has zero area")
-        self.h = st.max_element_size / self.scale if st.max_element_size > 0 else 1.0 / 40
+        self.h = st.max_element_size / self.scale if st.max_element_size > 0 else 1.0 / 20
         self.h_patch = st.max_patch_size / self.scale if st.max_patch_size > 0 else 4 * self.h
         self.h_min = st.min_element_size / self.scale if st.min_element_size > 0 else self.h / 8
         cn = sc.corner_normals
@@ -218,6 +219,7 @@ class BakeJob:
             self.rho_m,
             self.emit_m,
             None if cn is None else np.asarray(cn, float)[ok],
+            st.crease_angle,
         )
         # corners of zero-area faces take the value of a real corner at the same vertex
         by_vertex = np.full(len(sc.vertices), -1, np.int64)
@@ -243,22 +245,30 @@ class BakeJob:
             )
 
     # -- pipeline ----------------------------------------------------------------------
+    def _enter(self, stage: str) -> None:
+        """Record how long the previous stage took (stats["seconds_<stage>"])."""
+        now = time.perf_counter()
+        start = getattr(self, "_stage_start", self.t0)
+        self.stats[f"seconds_{self.stage}"] = now - start
+        self._stage_start = now
+        self.stage = stage
+
     def _run(self) -> Iterator[None]:
         st = self.settings
         sel = np.nonzero(self.valid & (self.flags & SceneInput.OCCLUDER > 0))[0]
         self._sel = sel
         mesh = build_elements(self.corners_in[sel], self.groups[sel], self.h, self.h_patch)
         yield
-        self.stage = "refining"
+        self._enter("refining")
         for _ in range(max(st.refinement_passes, 0)):
             mesh, changed = yield from self._refine(mesh)
             if not changed:
                 break
         self._set_mesh(mesh)
         yield
-        self.stage = "direct"
+        self._enter("direct")
         yield from self._element_direct()
-        self.stage = "shooting"
+        self._enter("shooting")
         sh = self.shooter
         rays = 0
         t_shoot = time.perf_counter()
@@ -281,9 +291,9 @@ class BakeJob:
         self.stats["unshot_fraction"] = (
             sh.unshot_power() / sh.initial_power if sh.initial_power > 0 else 0.0
         )
-        self.stage = "gathering"
+        self._enter("gathering")
         yield from self._final()
-        self.stage = "done"
+        self._enter("done")
         self.fraction = 1.0
 
     def _element_props(self, mesh: ElementMesh):
@@ -405,29 +415,47 @@ class BakeJob:
         st = self.settings
         mesh, sh = self.mesh, self.shooter
         # exact direct light at vertices, smoothed element solution for the bounces after it
-        vr = self.vertex_direct + vertex_average(mesh, sh.L - self.element_direct)
+        vi = vertex_average(mesh, sh.L - self.element_direct)
+        vr = self.vertex_direct + vi
         gatherer = Gatherer(
-            mesh, self.engine, self.direct, vr, self.emit_e, self.two_sided, self.scene.sky, EPS
+            mesh,
+            self.engine,
+            self.direct,
+            vr,
+            self.emit_e,
+            self.two_sided,
+            self.scene.sky,
+            EPS,
+            vertex_indirect=vi,
+            reflectance=self.rho_e,
         )
         smp = self.samples
-        out = np.zeros((len(smp), 3))
+        n = len(smp)
+        direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
         t_g = time.perf_counter()
         rays0 = self.engine.rays_cast
         chunk = 512
-        for s in range(0, len(smp), chunk):
+        for s in range(0, n, chunk):
             sl = slice(s, s + chunk)
-            out[sl] = gatherer.radiance(
+            direct[sl], indirect[sl], hmean[sl] = gatherer.parts(
                 smp.position[sl],
                 smp.normal[sl],
                 smp.geo_normal[sl],
-                smp.reflectance[sl],
-                smp.emission[sl],
                 st.gather_rays,
                 st.light_samples,
                 self.rng,
             )
-            self.fraction = 0.7 + 0.3 * min(1.0, (s + chunk) / max(len(smp), 1))
+            self.fraction = 0.7 + 0.3 * min(1.0, (s + chunk) / max(n, 1))
             yield
+        indirect = smooth_indirect(
+            indirect,
+            hmean,
+            smp.vertex_position,
+            self._sample_edges(),
+            st.smoothing_radius,
+            st.smoothing_passes,
+        )
+        out = smp.emission + smp.reflectance * (direct + indirect)
         self.stats["gather_seconds"] = time.perf_counter() - t_g
         self.stats["gather_rays"] = self.engine.rays_cast - rays0
         corner = np.where(self.corner_sample[..., None] >= 0, out[self.corner_sample], 0.0)
@@ -448,6 +476,14 @@ class BakeJob:
             element_radiance=sh.L[:, 0] + self.emit_e,
             stats=self.stats,
         )
+
+    def _sample_edges(self) -> np.ndarray:
+        """Pairs of output samples joined by an edge of an input triangle."""
+        cs = self.corner_sample[self.valid]
+        e = np.concatenate([cs[:, [0, 1]], cs[:, [1, 2]], cs[:, [2, 0]]])
+        e = np.sort(e, axis=1)
+        e = e[(e[:, 0] != e[:, 1]) & (e[:, 0] >= 0)]
+        return np.unique(e, axis=0)
 
     def emit_e_vertex(self, vr: np.ndarray) -> np.ndarray:
         return vr[:, 0] + vertex_average(self.mesh, self.emit_e)

@@ -12,7 +12,7 @@ class BakeSettings:
     """What an artist can tune. Sizes are in scene units; 0 means "choose from the scene"."""
 
     hemicube_resolution: int = 64  # top face R×R pixels, sides R×R/2; one ray per pixel
-    max_element_size: float = 0.0  # longest element edge; 0 = scene diagonal / 40
+    max_element_size: float = 0.0  # longest element edge; 0 = scene diagonal / 20
     max_patch_size: float = 0.0  # shooter size; 0 = 4 × element size
     min_element_size: float = 0.0  # adaptive subdivision stops here; 0 = element size / 8
     adaptive_threshold: float = 0.15  # relative jump between neighbours that splits them
@@ -21,10 +21,11 @@ class BakeSettings:
     convergence: float = 1e-3  # stop when unshot power < this × emitted power
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
-    light_samples: int = 64  # shadow rays per output point and emitter group
-    gather_rays: int = 256  # final-gather rays per output point (indirect light)
+    light_samples: int = 256  # shadow rays per output point and emitter group
+    gather_rays: int = 512  # final-gather rays per output point (indirect light)
+    smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
+    smoothing_radius: float = 0.1  # × the distance to what a vertex sees
     crease_angle: float = 0.5236  # radians; sharper corners keep separate vertex values
-    overshoot: bool = False  # Southwell over-relaxation while shooting
     seed: int = 0
     threads: int = 0  # 0 = all cores
 

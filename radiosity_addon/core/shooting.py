@@ -17,7 +17,7 @@ from .mesh import ElementMesh
 from .raycast import RayEngine
 from .sampling import to_world
 
-MAX_HEMICUBES = 16  # a patch holding all the unshot power is shot with this many cubes
+MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this many cubes
 BATCH_RAYS = 1 << 16
 MIN_RESOLUTION = 8
 

@@ -24,6 +24,9 @@ from .sampling import cosine_hemisphere, stratified_2d
 
 NUDGE = 2e-4  # normalised units (scene diagonal = 1)
 CHUNK_SAMPLES = 1024
+SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
+SHORT_HIT_SAMPLES = 8
+SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
 
 
 @dataclass
@@ -49,14 +52,25 @@ def corner_samples(
     reflectance: np.ndarray,  # (M, 3)
     emission: np.ndarray,  # (M, 3)
     corner_normals: np.ndarray | None,  # (T, 3, 3)
+    crease_angle: float = np.pi,
 ) -> tuple[Samples, np.ndarray]:
-    """Samples for every input corner, and the (T, 3) sample index of each corner."""
+    """Samples for every input corner, and the (T, 3) sample index of each corner.
+
+    Corners of one vertex and material share a sample when their normals are within
+    ``crease_angle`` of the vertex's first corner; sharper ones keep their own value."""
     t = len(tris)
     cn = corner_normals if corner_normals is not None else np.repeat(tri_normal[:, None], 3, 1)
     vid = tris.reshape(-1)
     mat = np.repeat(tri_material, 3)
-    qn = np.round(normalize(cn.reshape(-1, 3)) * 1000.0).astype(np.int64)
-    key = np.column_stack([vid, mat, qn])
+    nrm = normalize(cn.reshape(-1, 3))
+    _, lead, g0 = np.unique(
+        np.column_stack([vid, mat]), axis=0, return_index=True, return_inverse=True
+    )
+    g0 = g0.reshape(-1)
+    smooth = np.einsum("ij,ij->i", nrm, nrm[lead[g0]]) >= np.cos(crease_angle) - 1e-9
+    qn = np.round(nrm * 1000.0).astype(np.int64)
+    qn[smooth] = 0  # one shared key for everything smooth with the leader
+    key = np.column_stack([g0, smooth, qn])
     _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
     inv = inv.reshape(-1)
     s = len(first)
@@ -76,9 +90,16 @@ def corner_samples(
     vpos = positions[vid[first]]
     pos = vpos + normalize(mean_dir) * step[:, None]
     m = mat[first]
+    shading = np.zeros((s, 3))
+    np.add.at(shading, inv, nrm)
+    shading = normalize(shading)
+    # a shading normal below the surface would gather from inside it: fall back
+    shading[np.einsum("ij,ij->i", shading, ng) <= 0.05] = ng[
+        np.einsum("ij,ij->i", shading, ng) <= 0.05
+    ]
     samples = Samples(
         position=pos,
-        normal=normalize(cn.reshape(-1, 3)[first]),
+        normal=shading,
         geo_normal=ng,
         reflectance=reflectance[m],
         emission=emission[m],
@@ -156,6 +177,8 @@ class Gatherer:
         two_sided: np.ndarray,
         sky: np.ndarray,
         eps: float,
+        vertex_indirect: np.ndarray | None = None,  # (N, 2, 3) part of it not direct
+        reflectance: np.ndarray | None = None,  # (E, 3), with vertex_indirect
     ) -> None:
         self.mesh = mesh
         self.engine = engine
@@ -165,6 +188,15 @@ class Gatherer:
         self.two_sided = two_sided
         self.sky = np.asarray(sky, float)
         self.eps = eps
+        self.vi = vertex_indirect
+        self.rho = reflectance
+        self.size = mesh.size if vertex_indirect is not None else None
+        if vertex_indirect is not None:
+            from .geometry import luminance
+
+            lum = luminance(vertex_reflected - vertex_indirect)[mesh.tris]  # (E, 3, 2) direct
+            hi_, lo_ = lum.max(axis=1), lum.min(axis=1)
+            self.sharp = ((hi_ - lo_) > SHARP_JUMP * np.maximum(hi_, 1e-30)).any(axis=1)
 
     def radiance(
         self, p, n, ng, rho, emission, gather: int, light_samples: int, rng: np.random.Generator
@@ -172,14 +204,22 @@ class Gatherer:
         """Outgoing radiance at points: emission + ρ (direct / π + gathered)."""
         if len(p) == 0:
             return np.zeros((0, 3))
-        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=gather)
-        gathered = self._gather(p, n, ng, gather, light_samples, rng)
-        return emission + rho * (e_direct / np.pi + gathered)
+        direct, indirect, _ = self.parts(p, n, ng, gather, light_samples, rng)
+        return emission + rho * (direct + indirect)
 
-    def _gather(self, p, n, ng, count, light_samples, rng):
+    def parts(self, p, n, ng, gather: int, light_samples: int, rng: np.random.Generator):
+        """(direct E/π incl. emitters seen by the gather, gathered indirect radiance,
+        harmonic mean distance of the gather hits) at points."""
+        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=gather)
+        indirect, emitted, inv_d = self._gather(p, n, ng, gather, light_samples, rng, split=True)
+        hmean = 1.0 / np.maximum(inv_d, 1e-12)
+        return e_direct / np.pi + emitted, indirect, hmean
+
+    def _gather(self, p, n, ng, count, light_samples, rng, split=False):
         m = len(p)
         if count <= 0 or m == 0:
-            return np.zeros((m, 3))
+            z = np.zeros((m, 3))
+            return (z, z.copy(), np.zeros(m)) if split else z
         uv = stratified_2d(count, rng, m)  # (m, count, 2)
         local = cosine_hemisphere(uv)
         t, s = orthonormal_frames(n)
@@ -193,6 +233,8 @@ class Gatherer:
         ).reshape(-1, 3)
         o = np.repeat(p + ng * self.eps, count, axis=0)
         value = np.zeros((m * count, 3))
+        emitted = np.zeros((m * count, 3))
+        inv_t = np.zeros(m * count)
         above = np.einsum("ij,ij->i", d, np.repeat(ng, count, axis=0)) > 0
         idx = np.nonzero(above)[0]
         hits = self.engine.intersect(o[idx], d[idx])
@@ -214,6 +256,25 @@ class Gatherer:
             + u[:, None] * self.vr[tri[:, 1], side]
             + v[:, None] * self.vr[tri[:, 2], side]
         )
+        if self.vi is not None:
+            # A hit closer than a few element sizes sees the element's interpolation error
+            # magnified (contact shadows, corners): take its direct light exactly there.
+            # Only where the element's vertices disagree (a shadow edge crosses it) is
+            # interpolation wrong enough to pay for shadow rays.
+            short = np.nonzero((hits.t[hi] < SHORT_HIT * self.size[jj]) & self.sharp[jj])[0]
+            if len(short):
+                js, ss = jj[short], side[short]
+                x = o[idx[hi[short]]] + dd[short] * hits.t[hi[short], None]
+                nh = self.mesh.normal[js] * (1.0 - 2.0 * ss)[:, None]
+                e = self.direct.irradiance(x, nh, nh, SHORT_HIT_SAMPLES, rng)
+                ts = tri[short]
+                us, vs = u[short, None], v[short, None]
+                ind = (
+                    (1.0 - us - vs) * self.vi[ts[:, 0], ss]
+                    + us * self.vi[ts[:, 1], ss]
+                    + vs * self.vi[ts[:, 2], ss]
+                )
+                val[short] = self.rho[js] * e / np.pi + ind
         front_emit = (side == 0) & (self.emission[jj].max(axis=1) > 0)
         if front_emit.any():
             k = np.nonzero(front_emit)[0]
@@ -222,6 +283,47 @@ class Gatherer:
             wgt = self.direct.mis_weight_for_gather(
                 jj[k], hits.t[hi[k]], cos_r, -cosh[k], light_samples, count
             )
-            val[k] += self.emission[jj[k]] * wgt[:, None]
+            emitted[idx[hi[k]]] = self.emission[jj[k]] * wgt[:, None]
         value[idx[hi]] = val
-        return value.reshape(m, count, 3).mean(axis=1)
+        inv_t[idx[hi]] = 1.0 / np.maximum(hits.t[hi], 1e-12)
+        if split:
+            return (
+                value.reshape(m, count, 3).mean(axis=1),
+                emitted.reshape(m, count, 3).mean(axis=1),
+                inv_t.reshape(m, count).mean(axis=1),
+            )
+        return (value + emitted).reshape(m, count, 3).mean(axis=1)
+
+
+def smooth_indirect(
+    indirect: np.ndarray,  # (S, 3)
+    hmean: np.ndarray,  # (S,) harmonic mean distance of each sample's gather hits
+    position: np.ndarray,  # (S, 3)
+    edges: np.ndarray,  # (K, 2) neighbouring samples on one surface
+    radius: float,
+    passes: int,
+) -> np.ndarray:
+    """Average gathered indirect light over mesh neighbours closer than ``radius`` × their
+    harmonic mean hit distance (Ward's irradiance-cache validity), ``passes`` times.
+
+    Indirect light changes over the distance to what is seen, so on a dense mesh many
+    neighbours share one value and their gathers can pool their rays; near contacts and
+    corners the hit distance is short and nothing is averaged. Direct light, with its
+    sharp shadows, is never smoothed."""
+    if passes <= 0 or len(edges) == 0:
+        return indirect
+    a, b = edges[:, 0], edges[:, 1]
+    d = np.linalg.norm(position[a] - position[b], axis=1)
+    w = np.clip(1.0 - d / (radius * np.minimum(hmean[a], hmean[b])), 0.0, None)
+    keep = w > 0
+    a, b, w = a[keep], b[keep], w[keep]
+    s = len(indirect)
+    wsum = 1.0 + np.bincount(a, w, minlength=s) + np.bincount(b, w, minlength=s)
+    out = indirect
+    for _ in range(passes):
+        acc = out.copy()
+        for c in range(3):
+            acc[:, c] += np.bincount(a, w * out[b, c], minlength=s)
+            acc[:, c] += np.bincount(b, w * out[a, c], minlength=s)
+        out = acc / wsum[:, None]
+    return out
