@@ -12,10 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import luminance, orthonormal_frames, sample_triangles
-from .hemicube import pixel_samples, ray_count
+from .hemicube import pixel_samples_batch, ray_count
 from .mesh import ElementMesh
 from .raycast import RayEngine
-from .sampling import to_world
 
 MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this many cubes
 BATCH_RAYS = 1 << 16
@@ -114,9 +113,9 @@ class Shooter:
             plan.append((int(k), m, res))
             rays += m * ray_count(res)
         origins, dirs, energy = [], [], []
-        for k, m, res in plan:
-            p, s = divmod(k, 2)
-            o, d, en = self._patch_rays(p, s, m, res)
+        for res in sorted({r for _, _, r in plan}):
+            group = [(k, m) for k, m, r in plan if r == res]
+            o, d, en = self._group_rays(group, res)
             origins.append(o)
             dirs.append(d)
             energy.append(en)
@@ -127,39 +126,56 @@ class Shooter:
         self.shots += len(plan)
         return len(origins)
 
-    def _patch_rays(self, p: int, side: int, cubes: int, res: int):
-        """Rays of one patch side and the energy each carries; zeroes what it shoots.
+    def _group_rays(self, group: list[tuple[int, int]], res: int):
+        """Rays of patch sides shot at one resolution, and the energy each carries;
+        zeroes what they shoot.
 
-        Origins are spread over the patch in proportion to each element's own unshot
+        Origins are spread over each patch in proportion to its elements' own unshot
         power (stratified), so a patch that is half in shadow shoots from its lit half:
         the patch is the unit that is chosen, elements are what shoot."""
-        elems = self._order[self._start[p] : self._start[p + 1]]
-        n = self.patch_normal[p] * (1.0 - 2.0 * side)
-        dirs, ffs = [], []
-        for _ in range(cubes):
-            d, f = pixel_samples(res, self.rng)
-            dirs.append(d)
-            ffs.append(f / cubes)
-        local = np.concatenate(dirs) if cubes > 1 else dirs[0]
-        ff = np.concatenate(ffs) if cubes > 1 else ffs[0]
-        count = len(local)
-        flux = self.unshot[elems, side] * self.mesh.area[elems, None]  # (k, 3)
+        keys = np.array([k for k, _ in group])
+        cubes = np.array([m for _, m in group])
+        patch, side = keys // 2, keys % 2
+        # elements of every chosen patch side, one segment each
+        lo, hi = self._start[patch], self._start[patch + 1]
+        seg_len = hi - lo
+        seg = np.repeat(np.arange(len(group)), seg_len)
+        pos = np.arange(seg_len.sum()) - np.repeat(np.cumsum(seg_len) - seg_len, seg_len)
+        elems = self._order[np.repeat(lo, seg_len) + pos]
+        esides = side[seg]
+        flux = self.unshot[elems, esides] * self.mesh.area[elems, None]
         w = luminance(flux)
-        prob = w / w.sum()
-        cdf = np.cumsum(prob)
-        cdf[-1] = 1.0
-        u = (np.arange(count) + self.rng.random(count)) / count
-        k = np.minimum(np.searchsorted(cdf, u, side="right"), len(elems) - 1)
-        k = k[self.rng.permutation(count)]
-        pick = elems[k]
-        pts = sample_triangles(
-            self.mesh.corners[pick], self.rng.random(count), self.rng.random(count)
-        )
-        energy = flux[k] / prob[k, None] * ff[:, None]
-        self.unshot[elems, side] = 0.0
-        t, s = orthonormal_frames(n[None])
-        world = to_world(local, t, s, n[None])
-        return pts + n * self.eps, world, energy
+        wsum = np.bincount(seg, w, minlength=len(group))
+        prob = w / wsum[seg]
+        seg_prob = np.bincount(seg, prob)
+        cdf = np.cumsum(prob) - np.repeat(np.cumsum(seg_prob) - seg_prob, seg_len)
+        cdf = np.minimum(cdf, 1.0) + seg  # monotone across segments
+        # hemi-cubes, each with its patch side
+        ncube = int(cubes.sum())
+        cube_of = np.repeat(np.arange(len(group)), cubes)
+        local, ff = pixel_samples_batch(res, ncube, self.rng)
+        n = local.shape[1]
+        ff = ff / cubes[cube_of, None]
+        u = (np.arange(n)[None, :] + self.rng.random((ncube, n))) / n
+        u = np.take_along_axis(u, np.argsort(self.rng.random((ncube, n)), axis=1), axis=1)
+        target = (u * (1.0 - 1e-12) + cube_of[:, None]).reshape(-1)
+        pick = np.searchsorted(cdf, target, side="right")
+        pick = np.clip(pick, 0, len(elems) - 1)
+        e = elems[pick]
+        uv = self.rng.random((2, len(e)))
+        pts = sample_triangles(self.mesh.corners[e], uv[0], uv[1])
+        energy = flux[pick] / prob[pick, None] * ff.reshape(-1, 1)
+        normal = self.patch_normal[patch] * (1.0 - 2.0 * side)[:, None]
+        cn = normal[cube_of]  # (C, 3)
+        t, s = orthonormal_frames(cn)
+        world = (
+            local[..., 0:1] * t[:, None]
+            + local[..., 1:2] * s[:, None]
+            + local[..., 2:3] * cn[:, None]
+        ).reshape(-1, 3)
+        self.unshot[elems, esides] = 0.0
+        origin = pts + np.repeat(cn, n, axis=0) * self.eps
+        return origin, world, energy
 
     def _deliver(self, origins: np.ndarray, dirs: np.ndarray, energy: np.ndarray) -> None:
         hits = self.engine.intersect(origins, dirs)
