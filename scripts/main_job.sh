@@ -44,7 +44,8 @@ log "rendering (Cycles, CPU): baked as emission + path-traced reference"
     --side-by-side "$OUT/${NAME}_side_by_side.png" \
     --resolution "${RESOLUTION:-512}" \
     --samples "${BAKED_SAMPLES:-16}" \
-    --reference-samples "${REFERENCE_SAMPLES:-128}"
+    --reference-samples "${REFERENCE_SAMPLES:-128}" \
+    --background world
 render_s=$((SECONDS - t2))
 
 cat <<EOF

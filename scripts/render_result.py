@@ -8,8 +8,10 @@ Needs ``bpy`` (``.venv/bin/python`` from ``scripts/setup.sh``). Inside Blender:
 
 * ``--out``: the baked file rendered by Cycles on the CPU with every mesh that has the
   color attribute shown as emission (Color Attribute -> Emission, strength 1): no lights,
-  a black world and no bounces, so each pixel is the baked radiance itself. Meshes
-  without the attribute render black (they are listed).
+  a black world and no bounces, so each pixel is the baked radiance itself
+  (``--background world`` keeps the file's world as the backdrop where no mesh is seen,
+  e.g. sky through a window; it lights nothing). Meshes without the attribute render
+  black (they are listed).
 * ``--reference``: the same camera path-traced by Cycles from that (unbaked) file with its
   own materials, lights and world (``--reference-samples``, light clamping off, no
   denoising), written to ``--reference-out`` (default ``<out>_reference.png``), and the
@@ -70,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="max (and diffuse) bounces of the reference (12)")
     p.add_argument("--exposure", type=float, default=0.0, metavar="STOPS",
                    help="film exposure for both renders (0)")
+    p.add_argument("--background", choices=("black", "world"), default="black",
+                   help="what the camera sees where no mesh is, in the baked render: "
+                   "black, or the file's world (a backdrop only: emission-only meshes "
+                   "reflect nothing); use 'world' to compare scenes where sky is seen "
+                   "(default: black)")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = all)")
     return p
 
@@ -183,8 +190,10 @@ def _set_materials(obj, mat) -> None:
         slot.material = mat  # the slot's own link (object or data) decides where
 
 
-def prepare_baked(scene, attribute: str) -> tuple[list, list]:
-    """Show ``attribute`` as emission on every mesh that has it; lights off, world black.
+def prepare_baked(scene, attribute: str, background: str = "black") -> tuple[list, list]:
+    """Show ``attribute`` as emission on every mesh that has it; lights off, world black
+    (``background="world"``: the file's world stays, seen only where no mesh is, since
+    emission-only surfaces reflect nothing and no ray bounces).
 
     Returns (names shown, visible meshes without the attribute)."""
     shown_mat = _emission_material(f"render_result {attribute}", attribute)
@@ -206,7 +215,8 @@ def prepare_baked(scene, attribute: str) -> tuple[list, list]:
                           "VOLUME"}:
             obj.hide_render = True  # not baked (the add-on bakes them into copies)
             missing.append(obj.name)
-    scene.world = _black_world()
+    if background == "black" or scene.world is None:
+        scene.world = _black_world()
     c = scene.cycles
     c.max_bounces = 0  # emission seen by the camera only: the bake is the answer
     c.sample_clamp_direct = 0.0
@@ -299,7 +309,7 @@ def main(argv=None) -> int:
 
     scene = _open(ns.baked, ns.scene)
     _common_settings(scene, ns, ns.samples)
-    shown, missing = prepare_baked(scene, attribute)
+    shown, missing = prepare_baked(scene, attribute, ns.background)
     if not shown:
         sys.stderr.write(f"render_result.py: error: {ns.baked}: no visible mesh has a color "
                          f"attribute {attribute!r} (bake it first, or pass --attribute)\n")
