@@ -4,6 +4,7 @@ Builds one mesh per material from the core arrays, bakes Combined into a POINT f
 color attribute (glossy off, 32 diffuse bounces, black world unless the scene has sky,
 adaptive sampling and denoising off) and returns linear radiance per input vertex.
 Emission is made one-sided (strength × (1 − Backfacing)) like radiosity emitters.
+No sample clamping; faces are flat unless the input has (non-flat) corner normals.
 """
 
 from __future__ import annotations
@@ -39,10 +40,16 @@ def _material(bpy, name, rho, emit):
     return mat
 
 
-def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0) -> np.ndarray:
+def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0,
+                       timing: dict | None = None) -> np.ndarray:
     """(V, 3) Cycles Combined radiance at each vertex of ``scene_input``.
 
-    Vertices must each belong to faces of one material (as the test scenes build them)."""
+    Vertices must each belong to faces of one material (as the test scenes build them).
+    Cycles' POINT value is the mean of its corner values at the vertex.
+    ``timing`` (if given) receives ``bake_seconds``: the ``object.bake`` call alone
+    (Cycles sync, BVH, path tracing, write-back), without building the mesh here."""
+    import time
+
     import bpy
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -60,6 +67,10 @@ def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0) -> np.nd
     sc.cycles.transparent_max_bounces = 0
     sc.cycles.caustics_reflective = False
     sc.cycles.caustics_refractive = False
+    # no clamping: Cycles' default clamps indirect samples at 10, which darkens (biases)
+    # the reference of a scene lit by a radiance-17 emitter
+    sc.cycles.sample_clamp_direct = 0.0
+    sc.cycles.sample_clamp_indirect = 0.0
     world = bpy.data.worlds.new("World")
     world.use_nodes = True
     sky = np.asarray(scene_input.sky, float)
@@ -79,6 +90,17 @@ def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0) -> np.nd
     mesh.polygons.foreach_set("loop_start", (np.arange(len(t)) * 3).astype(np.int32))
     mesh.polygons.foreach_set("material_index", mats.astype(np.int32))
     mesh.update(calc_edges=True)
+    # Shading as in the input: a mesh built through the API is smooth-shaded (no
+    # sharp_face attribute), which would average normals across the merged block edges.
+    # Without corner normals every face is flat; with them they become custom normals.
+    cn = getattr(scene_input, "corner_normals", None)
+    e1, e2 = v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]
+    fn = np.cross(e1, e2)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+    flat = cn is None or np.allclose(np.asarray(cn, float), fn[:, None, :], atol=1e-4)
+    mesh.polygons.foreach_set("use_smooth", np.full(len(t), not flat, bool))
+    if not flat:
+        mesh.normals_split_custom_set(np.asarray(cn, float).reshape(-1, 3).tolist())
     for i, (rho, emit) in enumerate(
         zip(scene_input.reflectance, scene_input.emission, strict=True)
     ):
@@ -89,7 +111,10 @@ def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0) -> np.nd
     mesh.color_attributes.active_color = attr
     bpy.context.view_layer.objects.active = obj
     obj.select_set(True)
+    t0 = time.perf_counter()
     bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS")
+    if timing is not None:
+        timing["bake_seconds"] = time.perf_counter() - t0
     out = np.zeros(len(v) * 4, np.float32)
     mesh.color_attributes["ref"].data.foreach_get("color", out)
     return out.reshape(-1, 4)[:, :3].astype(np.float64)
