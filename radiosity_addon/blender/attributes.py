@@ -21,11 +21,37 @@ SOURCE_TAG = "radiosity_source"  # on a copy: name of the object it replaces
 HIDDEN_TAG = "radiosity_hidden_by"  # on an original we hid: the bake name
 PREV_HIDE_TAG = "radiosity_prev_hide"  # on an original we hid: [hide_viewport, hide_render]
 _TMP_SUFFIX = ".radiosity_tmp"
+_OLD_SUFFIX = ".radiosity_old"
+# Longest attribute name Blender stores, in UTF-8 bytes (MAX_CUSTOMDATA_LAYER_NAME is 68 with
+# the terminating NUL since 4.0); ``color_attributes.new`` returns None for longer names.
+MAX_NAME_BYTES = 67
+# Attributes every baked copy has (``_build_mesh``): a colour attribute cannot take these.
+COPY_BUILTIN_NAMES = frozenset({"position", "material_index", "sharp_face"})
+
+
+def fit_name(base: str, suffix: str = "") -> str:
+    """``base + suffix``, with ``base`` cut at a character boundary so that the whole fits
+    an attribute name (temporary and preview names of a long attribute name)."""
+    room = MAX_NAME_BYTES - len(suffix.encode())
+    raw = base.encode()
+    if len(raw) > room:
+        base = raw[:room].decode("utf-8", "ignore")
+    return base + suffix
 
 
 def _check_name(name: str) -> None:
     if not isinstance(name, str) or not name.strip() or name.startswith("."):
         raise BakeInputError(f"Invalid attribute name {name!r}")
+    if len(name.encode()) > MAX_NAME_BYTES:
+        raise BakeInputError(f"Attribute name {name[:20]!r}… is too long: Blender keeps at "
+                             f"most {MAX_NAME_BYTES} bytes")
+
+
+def _check_storable(values: np.ndarray) -> None:
+    """Float32 overflow (enormous emission × exposure) would store inf."""
+    if not np.all(np.isfinite(values)):
+        raise BakeInputError("The baked light is too bright to store as 32-bit floats "
+                             "(enormous emission or exposure): lower the exposure")
 
 
 def _check_exposure(exposure: float) -> float:
@@ -58,7 +84,8 @@ def corner_values(target: Target, corner_radiance: np.ndarray, exposure: float =
         vmean = vacc / np.maximum(vcnt, 1.0)[:, None]
         rgb[missing] = vmean[verts[missing]]
     out = np.ones((n, 4), dtype=np.float32)
-    out[:, :3] = rgb * exposure
+    with np.errstate(over="ignore"):  # inf is refused by the writer (_check_storable)
+        out[:, :3] = rgb * exposure
     return out
 
 
@@ -98,6 +125,8 @@ def _write_tmp(mesh, tmp: str, data_type: str, values: np.ndarray) -> None:
     if stale is not None:
         mesh.attributes.remove(stale)
     attr = mesh.color_attributes.new(tmp, data_type, "CORNER")
+    if attr is None:
+        raise BakeInputError(f"Blender refused to add attribute {tmp!r} to mesh '{mesh.name}'")
     if mesh.is_editmode:
         _fill_edit_layer(mesh, tmp, data_type, values)
     else:
@@ -116,7 +145,8 @@ def _make_active(mesh, name: str) -> None:
 
 def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
                         data_type: str = "FLOAT_COLOR", exposure: float = 1.0,
-                        warnings: list[str] | None = None) -> list[str]:
+                        warnings: list[str] | None = None,
+                        backups: list | None = None) -> list[str]:
     """Store ``corner_radiance`` (T, 3, 3) as a CORNER colour attribute ``name`` on every
     receiving target that can hold it in place; returns the names of the meshes written.
 
@@ -125,7 +155,11 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
     types display alike (values clip to [0, 1]; lower ``exposure`` to fit).
     The attribute becomes the active and the render colour.  Targets that need baked
     copies, and library meshes, are skipped with a warning (in ``warnings``, default the
-    extraction's); a mesh shared by several targets is written once."""
+    extraction's); a mesh shared by several targets is written once.
+
+    With a ``backups`` list, a replaced attribute is kept under a backup name and
+    ``(mesh, backup_name or None)`` is appended per written mesh, so that the caller can
+    still ``rollback_backups`` (a later step failed) or ``commit_backups``."""
     warn = extraction.warnings if warnings is None else warnings
     _check_name(name)
     if data_type not in COLOR_TYPES:
@@ -164,10 +198,12 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
             raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
                                  f"'{name}'; choose another name")
         seen.add(t.mesh_key)
-        plans.append((mesh, corner_values(t, cr, exposure)))
+        values = corner_values(t, cr, exposure)
+        _check_storable(values)
+        plans.append((mesh, values))
 
     # 2. Write into temporary attributes; on any failure remove them all.
-    tmp = name + _TMP_SUFFIX
+    tmp = fit_name(name, _TMP_SUFFIX)
     written = []
     try:
         for mesh, values in plans:
@@ -183,13 +219,46 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
     # 3. Swap in: only now is an existing attribute replaced.
     for mesh in written:
         old = mesh.attributes.get(name)
-        if old is not None:
+        if old is not None and backups is not None:
+            backup = fit_name(name, _OLD_SUFFIX)
+            stale = mesh.attributes.get(backup)
+            if stale is not None:
+                mesh.attributes.remove(stale)
+            old.name = backup
+            backups.append((mesh, backup))
+        elif old is not None:
             mesh.attributes.remove(old)
+        elif backups is not None:
+            backups.append((mesh, None))
         mesh.attributes[tmp].name = name
         _make_active(mesh, name)
         if not mesh.is_editmode:
             mesh.update()
     return [m.name for m in written]
+
+
+def commit_backups(backups: list) -> None:
+    """Drop the attributes ``write_corner_colors(..., backups=...)`` kept."""
+    while backups:
+        mesh, backup = backups.pop()
+        old = mesh.attributes.get(backup) if backup is not None else None
+        if old is not None:
+            mesh.attributes.remove(old)
+
+
+def rollback_backups(backups: list, name: str) -> None:
+    """Undo ``write_corner_colors(..., backups=...)``: remove the new attribute ``name`` and
+    give the kept one its name (and place) back."""
+    while backups:
+        mesh, backup = backups.pop()
+        new = mesh.attributes.get(name)
+        if new is not None:
+            mesh.attributes.remove(new)
+        old = mesh.attributes.get(backup) if backup is not None else None
+        if old is not None:
+            old.name = name
+        if not mesh.is_editmode:
+            mesh.update()
 
 
 # ---------------------------------------------------------------------------------------
@@ -232,6 +301,10 @@ def _build_mesh(mesh_name, co, tris, slots, smooth, colors, attr_name, materials
     for mat in materials:
         me.materials.append(mat)
     attr = me.color_attributes.new(attr_name, "FLOAT_COLOR", "POINT")
+    if attr is None:
+        bpy.data.meshes.remove(me)
+        raise BakeInputError(f"Attribute name {attr_name!r} is taken by Blender itself; "
+                             "choose another name")
     rgba = np.ones((len(co), 4), dtype=np.float32)
     rgba[:, :3] = colors
     attr.data.foreach_set("color", rgba.ravel())
@@ -306,22 +379,28 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
         tris = et[sel]
         used, inverse = np.unique(tris, return_inverse=True)
         tris = inverse.reshape(-1, 3)
-        if t.flipped:  # mirrored matrix: local winding is the reverse of world winding
-            tris = tris[:, [0, 2, 1]]
         m = t.matrix_world
         try:
             inv = np.linalg.inv(m)
-        except np.linalg.LinAlgError:
-            raise BakeInputError(f"{t.label} has a singular transform") from None
+        except np.linalg.LinAlgError:  # flattened (scale 0): the copy lives in world space
+            inv = m = np.eye(4)
+            warn.append(f"{t.label} has a flat (singular) transform: its copy is made in "
+                        "world space")
+        else:
+            if t.flipped:  # mirrored matrix: local winding is the reverse of world winding
+                tris = tris[:, [0, 2, 1]]
         local = ev[used] @ inv[:3, :3].T + inv[:3, 3]
         local_tri = es[sel] - t.tri_start
-        plans.append((t, local, tris, t.tri_slot[local_tri], t.tri_smooth[local_tri],
-                      er[used] * exposure))
+        rgb = er[used] * exposure
+        with np.errstate(over="ignore"):
+            _check_storable(rgb.astype(np.float32))
+        plans.append((t, m, local, tris, t.tri_slot[local_tri], t.tri_smooth[local_tri], rgb))
 
-    # 2. Create them.
+    # 2. Create them (all or none), then replace the old ones.
     scene = scene or bpy.context.scene
     coll = bpy.data.collections.get(collection_name)
-    if coll is None or coll.library is not None:
+    new_coll = coll is None or coll.library is not None
+    if new_coll:
         coll = bpy.data.collections.new(collection_name)
     if coll.name not in scene.collection.children and coll is not scene.collection:
         try:
@@ -329,26 +408,43 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
         except RuntimeError:
             pass  # already linked deeper in the hierarchy
     replaced = {(t.instancer_key or t.object_key)[0] for t, *_ in plans}
-    for obj in [o for o in bpy.data.objects if o.get(COPY_TAG) == name
-                and o.get(SOURCE_TAG) in replaced]:
+    old = [o for o in bpy.data.objects if o.get(COPY_TAG) == name
+           and o.get(SOURCE_TAG) in replaced]
+
+    copies = []
+    try:
+        for t, m, local, tris, slots, smooth, colors in plans:
+            mats = [None if k is None else resolve(bpy.data.materials, k)
+                    for k in t.material_keys]
+            base = f"{t.object_name}_{name}"
+            me = _build_mesh(base, local, tris, slots, smooth, colors, name, mats)
+            obj = bpy.data.objects.new(base, me)
+            copies.append(obj)
+            obj.matrix_world = Matrix(m.tolist())
+            obj[COPY_TAG] = name
+            obj[SOURCE_TAG] = (t.instancer_key or t.object_key)[0]
+            coll.objects.link(obj)
+    except BaseException:
+        for obj in copies:
+            _remove_copy(obj)
+        if new_coll and not coll.objects and not coll.children:
+            bpy.data.collections.remove(coll)
+        raise
+    for obj in old:
         _remove_copy(obj)
+    for obj, (t, *_rest) in zip(copies, plans, strict=True):
+        base = f"{t.object_name}_{name}"
+        if obj.name != base and bpy.data.objects.get(base) is None:
+            obj.name = base  # made while the old copy still had the name
+        if obj.data.name != base and bpy.data.meshes.get(base) is None:
+            obj.data.name = base
 
     in_place = set()
     if only_needs_copy:
         in_place = {t.object_key for t in extraction.targets if t.receives and not t.needs_copy}
-    copies = []
     to_hide = {}
-    for t, local, tris, slots, smooth, colors in plans:
-        mats = [None if k is None else resolve(bpy.data.materials, k) for k in t.material_keys]
-        base = f"{t.object_name}_{name}"
-        me = _build_mesh(base, local, tris, slots, smooth, colors, name, mats)
-        obj = bpy.data.objects.new(base, me)
-        obj.matrix_world = Matrix(t.matrix_world.tolist())
+    for t, *_rest in plans:
         source_key = t.instancer_key or t.object_key
-        obj[COPY_TAG] = name
-        obj[SOURCE_TAG] = source_key[0]
-        coll.objects.link(obj)
-        copies.append(obj)
         if source_key in in_place:
             warn.append(f"'{source_key[0]}' stays visible because part of it is baked in "
                         f"place; the copy of {t.label} may show twice")

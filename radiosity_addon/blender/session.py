@@ -147,6 +147,25 @@ def _target_meshes(extraction) -> list:
     return meshes
 
 
+def _check_name_is_free(extraction, opts, attributes) -> None:
+    """Refuse, before solving, an output name that a mesh already uses for something that
+    is not a colour (``position``, a UV map, a weight...), or that Blender reserves on the
+    baked copies."""
+    name = opts.attribute_name
+    copies = opts.output_mode == "COPIES" or any(
+        t.receives and getattr(t, "needs_copy", False) for t in extraction.targets)
+    if copies and name in attributes.COPY_BUILTIN_NAMES:
+        raise BakeInputError(f"'{name}' is an attribute Blender keeps on every mesh; choose "
+                             "another attribute name")
+    if opts.output_mode == "COPIES":
+        return
+    for mesh in _target_meshes(extraction):
+        old = mesh.attributes.get(name)
+        if old is not None and old.data_type not in attributes.COLOR_TYPES:
+            raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
+                                 f"'{name}' ({old.data_type}); choose another attribute name")
+
+
 def _accepts(fn, name: str) -> bool:
     try:
         return name in inspect.signature(fn).parameters
@@ -286,10 +305,11 @@ class BakeSession:
 
         if self.state != "NEW":
             raise RuntimeError("a BakeSession can only be started once")
-        scope_mod, extract_mod, _attributes = _blender()
+        scope_mod, extract_mod, attributes = _blender()
         opts = self.options
         if opts.scope == "COLLECTION" and opts.collection is None:
             raise BakeInputError("Choose a collection to bake, or change Bake to Visible")
+        attributes._check_name(opts.attribute_name)  # before a long solve, not after it
         self._started_at = time.perf_counter()
         self._edit = _EditModeGuard(self.view_layer)
         hidden = _HiddenOriginals(self.view_layer)
@@ -319,6 +339,7 @@ class BakeSession:
             targets = _target_objects(extraction)
             if not targets:
                 raise BakeInputError(self._nothing_to_bake())
+            _check_name_is_free(extraction, opts, attributes)
             job = BakeJob(extraction.scene, self.settings)
         except BaseException:
             hidden.restore()
@@ -408,6 +429,7 @@ class BakeSession:
         opts = self.options
         name = opts.attribute_name
         warnings = list(getattr(self.extraction, "warnings", []) or [])
+        backups = []  # attributes the new bake replaced, kept until everything is written
         try:
             result = self.job.result()
             self._remove_preview()
@@ -431,7 +453,7 @@ class BakeSession:
                 written = list(attributes.write_corner_colors(
                     self.extraction, result.corner_radiance, name=name,
                     data_type=opts.data_type, exposure=opts.exposure_factor,
-                    warnings=in_place_warnings,
+                    warnings=in_place_warnings, backups=backups,
                 ))
                 # Instances, topology-changing modifiers, shared meshes: baked copies.
                 copies = []
@@ -459,8 +481,13 @@ class BakeSession:
             if copies and opts.preview_material:
                 viewport.assign_preview_material(copies, name)
         except BaseException:
+            try:
+                attributes.rollback_backups(backups, name)
+            except ReferenceError:
+                pass
             self.cancel()
             raise
+        attributes.commit_backups(backups)
         self.state = "FINISHED"
         self._close_job()
         if self.show_in_viewport:
@@ -541,10 +568,12 @@ class BakeSession:
         taken = set()
         for state in self._attr_states.values():
             taken.update(state.names)
-        base = f"{self.options.attribute_name}{PREVIEW_SUFFIX}"
-        name, i = base, 1
-        while name in taken:
-            name = f"{base}.{i:03d}"
+        from .attributes import fit_name
+
+        base = self.options.attribute_name
+        name, i = fit_name(base, PREVIEW_SUFFIX), 1
+        while name in taken or name == base:
+            name = fit_name(base, f"{PREVIEW_SUFFIX}.{i:03d}")
             i += 1
         return name
 
