@@ -289,6 +289,7 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
     lights = []
     cache: dict[int, _MeshData] = {}
     seen_names: set[str] = set()
+    inward_seen: set[str] = set()
 
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -390,11 +391,27 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
             bits |= SceneInput.TWO_SIDED
 
         if data.corner_normals is not None:
-            nmat = np.linalg.inv(m3).T
+            # Normals transform with the cofactor matrix (det · M⁻ᵀ), which exists for a
+            # flattened (scale 0) object too; the sign keeps Blender's normal side.
+            cof = np.stack([np.cross(m3[:, 1], m3[:, 2]), np.cross(m3[:, 2], m3[:, 0]),
+                            np.cross(m3[:, 0], m3[:, 1])], axis=1)
+            nmat = -cof if flipped else cof
             n = data.corner_normals[tl] @ nmat.T
+            length = np.linalg.norm(n, axis=2, keepdims=True)
+            face_n = np.cross(p1 - p0, p2 - p0)[keep][:, None, :]
+            n = np.where(length > 1e-12 * np.maximum(np.linalg.norm(nmat), 1e-300), n, face_n)
             n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-30)
         else:
             n = None
+        if data.closed and not two_sided and label not in inward_seen:
+            inward_seen.add(label)
+            q = world[tv] - world.mean(axis=0)
+            volume = np.einsum("ij,ij->i", q[:, 0], np.cross(q[:, 1], q[:, 2])).sum() / 6.0
+            if volume < -1e-6 * float(np.ptp(world, axis=0).max()) ** 3:
+                b.warnings.append(
+                    f"Object '{label}' is closed with its normals pointing inward: only its "
+                    "inside takes part (right for a room; for a solid object recalculate the "
+                    "normals outside, or make it Two-Sided)")
 
         b.vertices.append(world)
         b.triangles.append(tv + b.nv)
