@@ -257,6 +257,22 @@ def plan_outputs(inputs: list, output: str | None, overwrite: bool) -> list:
     return pairs
 
 
+def check_options(ns) -> None:
+    """Contradictions and impossible values the parser cannot see, found before any file
+    is opened (UsageError: exit code 2)."""
+    if ns.collection is not None and ns.scope not in (None, "collection"):
+        raise UsageError(f"{NAME}: error: --collection {ns.collection!r} bakes that "
+                         f"collection; it contradicts --scope {ns.scope}")
+    if ns.attribute_name is not None:
+        from ..core.errors import BakeInputError
+        from .attributes import _check_name
+
+        try:
+            _check_name(ns.attribute_name.strip())
+        except BakeInputError as exc:
+            raise UsageError(f"{NAME}: error: --attribute-name: {exc}") from None
+
+
 def apply_overrides(props, ns) -> None:
     """Write the options given on the command line into ``scene.radiosity``."""
     import bpy
@@ -293,6 +309,11 @@ def apply_overrides(props, ns) -> None:
         if value is not None:
             if not value.strip():
                 raise CliError(f"--{name.replace('_', '-')}: empty name")
+            # Blender silently cuts a longer value, even inside a UTF-8 character.
+            limit = props.bl_rna.properties[name].length_max - 1  # without the NUL
+            if limit > 0 and len(value.encode()) > limit:
+                raise CliError(f"--{name.replace('_', '-')}: {value[:20]!r}… is too long "
+                               f"(at most {limit} bytes)")
             setattr(props, name, value)
     for name in ("exposure", "include_lights", "include_world", "preview_material"):
         value = getattr(ns, name)
@@ -392,6 +413,7 @@ def run(ns) -> int:
     """Run a parsed command line; returns the exit code."""
     import bpy
 
+    check_options(ns)
     inputs = list(ns.inputs)
     use_open_file = not inputs
     if use_open_file:
@@ -444,6 +466,9 @@ def main(argv=None, prog: str = NAME) -> int:
 def run_namespace(ns) -> int:
     try:
         return run(ns)
+    except UsageError as exc:
+        sys.stderr.write(f"{exc}\n")
+        return EXIT_USAGE
     except CliError as exc:
         _err(str(exc))
         return EXIT_FAILED
