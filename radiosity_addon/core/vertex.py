@@ -226,18 +226,20 @@ class Gatherer:
         phi = rng.random(m) * 2 * np.pi
         c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
         t, s = c * t + si * s, -si * t + c * s
-        d = (
-            local[..., 0:1] * t[:, None]
-            + local[..., 1:2] * s[:, None]
-            + local[..., 2:3] * n[:, None]
-        ).reshape(-1, 3)
-        o = np.repeat(p + ng * self.eps, count, axis=0)
+        frame = np.stack([t, s, n], axis=1).astype(np.float32)  # (m, 3, 3) rows t, s, n
+        local = local.astype(np.float32)
+        d = np.einsum("mkc,mcj->mkj", local, frame).reshape(-1, 3)
+        o = np.repeat((p + ng * self.eps).astype(np.float32), count, axis=0)
         value = np.zeros((m * count, 3))
         emitted = np.zeros((m * count, 3))
         inv_t = np.zeros(m * count)
-        above = np.einsum("ij,ij->i", d, np.repeat(ng, count, axis=0)) > 0
-        idx = np.nonzero(above)[0]
-        hits = self.engine.intersect(o[idx], d[idx])
+        if np.abs(n - ng).max() < 1e-6:  # flat shading: every direction is above
+            idx = np.arange(m * count)
+            hits = self.engine.intersect(o, d)
+        else:  # a direction may dip below the true surface when the shading normal tilts
+            proj = np.einsum("mcj,mj->mc", frame, ng.astype(np.float32))
+            idx = np.flatnonzero(np.einsum("mkc,mc->mk", local, proj) > 0)
+            hits = self.engine.intersect(o[idx], d[idx])
         j = hits.prim
         miss = j < 0
         value[idx[miss]] = self.sky
