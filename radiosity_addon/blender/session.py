@@ -166,6 +166,17 @@ def _check_name_is_free(extraction, opts, attributes) -> None:
                                  f"'{name}' ({old.data_type}); choose another attribute name")
 
 
+def _check_occluders(scene) -> None:
+    """The core builds its light solution from the faces that cast shadows and fails
+    (ValueError) when there are none: say why instead."""
+    from ..core.scene import SceneInput
+
+    flags = scene.tri_flags
+    if flags is not None and len(flags) and not (flags & SceneInput.OCCLUDER).any():
+        raise BakeInputError("Nothing to bake: no object casts shadows (Object ▸ Radiosity ▸ "
+                             "Casts Shadows, or Visibility ▸ Ray Visibility ▸ Shadow)")
+
+
 def _accepts(fn, name: str) -> bool:
     try:
         return name in inspect.signature(fn).parameters
@@ -340,6 +351,7 @@ class BakeSession:
             if not targets:
                 raise BakeInputError(self._nothing_to_bake())
             _check_name_is_free(extraction, opts, attributes)
+            _check_occluders(extraction.scene)
             job = BakeJob(extraction.scene, self.settings)
         except BaseException:
             hidden.restore()
