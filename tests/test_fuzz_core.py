@@ -169,9 +169,6 @@ def test_radiance_bound_holds_for_the_white_furnace():
     assert res.corner_radiance.mean() == pytest.approx(2.0, rel=0.02)
 
 
-@pytest.mark.xfail(strict=True, reason="core: with no OCCLUDER triangle BakeJob fails with "
-                   "ValueError('need at least one array to concatenate') in build_elements "
-                   "instead of a BakeInputError (the Blender layer refuses such scenes itself)")
 @pytest.mark.parametrize("flags", [0, SceneInput.REFLECTS, SceneInput.TWO_SIDED])
 def test_no_occluding_triangle_is_a_bake_input_error(flags):
     from scenes import closed_box

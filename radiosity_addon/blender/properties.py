@@ -98,7 +98,7 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         name="Element Size",
         description="Longest edge of the pieces the surfaces are cut into for the lighting "
         "solution. Smaller captures finer shadows but is slower (0 = automatic, "
-        "1/40 of the scene size)",
+        "1/20 of the scene size)",
         default=_D.max_element_size, min=0.0, soft_max=10.0, subtype="DISTANCE",
         unit="LENGTH", precision=3,
     )

@@ -205,6 +205,10 @@ class BakeJob:
             )
         if not self.valid.any():
             raise BakeInputError("Nothing to bake: every face has zero area")
+        if not (self.valid & (self.flags & SceneInput.OCCLUDER > 0)).any():
+            raise BakeInputError(
+                "No surface casts shadows or receives light: enable 'Casts Shadows' on at "
+                "least one object")
         self.h = st.max_element_size / self.scale if st.max_element_size > 0 else 1.0 / 20
         self.h_patch = st.max_patch_size / self.scale if st.max_patch_size > 0 else 4 * self.h
         self.h_min = st.min_element_size / self.scale if st.min_element_size > 0 else self.h / 8
@@ -237,9 +241,10 @@ class BakeJob:
         estimate = int((k * k).sum())
         self.stats["estimated_elements"] = estimate
         if estimate > self.settings.element_budget:
-            need = estimate * BYTES_PER_ELEMENT / 2**30
+            need = estimate * BYTES_PER_ELEMENT
+            size = f"{need / 2**30:.1f} GiB" if need >= 2**30 else f"{need / 2**20:.0f} MiB"
             raise BakeInputError(
-                f"The mesh would need about {estimate:,} elements (≈{need:.1f} GiB), over the "
+                f"The mesh would need about {estimate:,} elements (≈{size}), over the "
                 f"element budget of {self.settings.element_budget:,}: raise the element size "
                 "or the budget"
             )
