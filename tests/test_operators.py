@@ -184,7 +184,8 @@ def test_register_unregister_twice_leaves_no_trace(capfd):
 
 
 def test_every_core_setting_has_a_property(addon):
-    props = bpy.context.scene.radiosity
+    scene = bpy.data.scenes.new("fresh defaults")  # other tests change the current one
+    props = scene.radiosity
     for f in dataclasses.fields(BakeSettings):
         assert hasattr(props, f.name), f"scene.radiosity lacks {f.name}"
     assert props.to_core_settings() == BakeSettings()  # same defaults as the core
@@ -198,6 +199,7 @@ def test_every_core_setting_has_a_property(addon):
     assert s.crease_angle == pytest.approx(math.radians(40), rel=1e-6)
     props.from_core_settings(BakeSettings())
     assert props.to_core_settings() == BakeSettings()
+    bpy.data.scenes.remove(scene)
 
 
 def test_panel_and_object_properties(addon):
