@@ -112,13 +112,13 @@ class DirectLight:
         lo = np.where(k > 0, em.cdf[np.maximum(k - 1, 0)], 0.0)
         uu = np.clip((u - lo) / np.maximum(em.cdf[k] - lo, 1e-30), 0.0, 1.0 - 1e-12)
         y = sample_triangles(em.corners[k], uu, uv[:, 1])
-        pr = np.repeat(p, samples, axis=0)
-        d = y - pr
+        d = (y.reshape(m, samples, 3) - p[:, None]).reshape(-1, 3)
         r2 = np.einsum("ij,ij->i", d, d)
         r = np.sqrt(r2)
         w = d / np.maximum(r, 1e-30)[:, None]
-        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, samples, axis=0))
-        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, samples, axis=0))
+        w3 = w.reshape(m, samples, 3)
+        cos_r = np.einsum("msj,mj->ms", w3, n).reshape(-1)
+        cos_g = np.einsum("msj,mj->ms", w3, ng).reshape(-1)
         cos_e = -np.einsum("ij,ij->i", w, em.normal[k])
         ok = (cos_r > 0) & (cos_g > 0) & (cos_e > 0) & (r > self.eps)
         pdf_area = em.prob_area[em.index[k]]

@@ -189,6 +189,7 @@ class Gatherer:
         self.sky = np.asarray(sky, float)
         self.eps = eps
         self.vi = vertex_indirect
+        self.emits = emission.max(axis=1) > 0
         self.rho = reflectance
         self.size = mesh.size if vertex_indirect is not None else None
         if vertex_indirect is not None:
@@ -277,11 +278,11 @@ class Gatherer:
                     + vs * self.vi[ts[:, 2], ss]
                 )
                 val[short] = self.rho[js] * e / np.pi + ind
-        front_emit = (side == 0) & (self.emission[jj].max(axis=1) > 0)
+        front_emit = (side == 0) & self.emits[jj]
         if front_emit.any():
             k = np.nonzero(front_emit)[0]
             rr = idx[hi[k]]
-            cos_r = np.einsum("ij,ij->i", d[rr], np.repeat(n, count, axis=0)[rr])
+            cos_r = np.einsum("ij,ij->i", d[rr], n[rr // count])
             wgt = self.direct.mis_weight_for_gather(
                 jj[k], hits.t[hi[k]], cos_r, -cosh[k], light_samples, count
             )
