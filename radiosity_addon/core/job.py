@@ -16,7 +16,7 @@ import numpy as np
 
 from .direct import DirectLight, Emitters
 from .errors import BakeCancelled, BakeInputError
-from .geometry import luminance, normalize, triangle_areas_normals
+from .geometry import luminance, triangle_areas_normals
 from .mesh import ElementMesh, build_elements, plane_groups, split
 from .raycast import RayEngine, make_engine
 from .scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
@@ -512,4 +512,4 @@ def bake(
         job.close()
 
 
-__all__ = ["BakeJob", "bake", "normalize"]
+__all__ = ["BakeJob", "bake"]

@@ -1,0 +1,43 @@
+"""The ray engines behind one interface agree with each other and with geometry."""
+
+import numpy as np
+import pytest
+from scenes import cornell_box
+
+from radiosity_addon.core.raycast import BVHEngine, EmbreeEngine, make_engine
+
+
+def scene_and_rays(n=400, seed=0):
+    sc = cornell_box(cuts=2)
+    corners = sc.vertices[sc.triangles]
+    rng = np.random.default_rng(seed)
+    o = rng.uniform([0.05, 0.05, 0.05], [0.5, 0.5, 0.5], (n, 3))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return corners, o, d
+
+
+def test_embree_hits_lie_on_the_triangle_they_name():
+    corners, o, d = scene_and_rays()
+    hits = EmbreeEngine(corners).intersect(o, d)
+    ok = hits.prim >= 0
+    assert ok.mean() > 0.6  # the box is open at the front only
+    c = corners[hits.prim[ok]]
+    p_bary = ((1 - hits.u[ok] - hits.v[ok])[:, None] * c[:, 0] + hits.u[ok, None] * c[:, 1]
+              + hits.v[ok, None] * c[:, 2])
+    p_ray = o[ok] + d[ok] * hits.t[ok, None]
+    assert np.allclose(p_bary, p_ray, atol=1e-5)
+
+
+def test_blender_bvh_fallback_matches_embree():
+    pytest.importorskip("bpy")  # mathutils ships inside the bpy module
+    corners, o, d = scene_and_rays(200, seed=1)
+    a = EmbreeEngine(corners).intersect(o, d)
+    b = BVHEngine(corners).intersect(o, d)
+    same = a.prim == b.prim
+    assert same.mean() > 0.97  # rays through shared edges may pick either neighbour
+    assert np.allclose(a.t[same & (a.prim >= 0)], b.t[same & (b.prim >= 0)], atol=1e-5)
+    tfar = np.where(np.isfinite(a.t), a.t * 0.5, 10.0)
+    assert np.array_equal(EmbreeEngine(corners).occluded(o, d, tfar),
+                          BVHEngine(corners).occluded(o, d, tfar))
+    assert make_engine(corners, prefer="bvh").name == "mathutils-bvh"
