@@ -73,16 +73,7 @@ def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
 
     lights = []
     for light in scene.lights:
-        if isinstance(light, PointLight):
-            lights.append(
-                replace(
-                    light,
-                    position=pos(light.position),
-                    intensity=np.asarray(light.intensity, float) / scale**2,
-                    radius=light.radius / scale,
-                )
-            )
-        elif isinstance(light, SpotLight):
+        if isinstance(light, (PointLight, SpotLight)):  # W/sr: irradiance I/r² scales 1/s²
             lights.append(
                 replace(
                     light,
