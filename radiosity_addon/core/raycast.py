@@ -5,6 +5,7 @@ Coordinates should be normalised to about unit size by the caller: engines take 
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -48,8 +49,6 @@ class EmbreeEngine(RayEngine):
 
         self._scene = rtcore_scene.EmbreeScene()
         TriangleMesh(self._scene, np.ascontiguousarray(corners, dtype=np.float32))
-        import os
-
         self._threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
         self.rays_cast = 0

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .direct import DirectLight
-from .geometry import normalize, orthonormal_frames
-from .mesh import ElementMesh
+from .geometry import luminance, normalize, orthonormal_frames
+from .mesh import QUANT, ElementMesh
 from .raycast import RayEngine
 from .sampling import cosine_hemisphere, stratified_2d
 
@@ -150,8 +150,6 @@ def vertex_average(mesh: ElementMesh, values: np.ndarray) -> np.ndarray:
 
 def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """Index of the element vertex at each (group, position); -1 where none is."""
-    from .mesh import QUANT
-
     vgroup = np.zeros(len(mesh.vertices), np.int64)
     vgroup[mesh.tris.reshape(-1)] = np.repeat(mesh.group, 3)
     a = np.column_stack([vgroup, np.round(mesh.vertices / QUANT)]).astype(np.int64)
@@ -193,8 +191,6 @@ class Gatherer:
         self.rho = reflectance
         self.size = mesh.size if vertex_indirect is not None else None
         if vertex_indirect is not None:
-            from .geometry import luminance
-
             lum = luminance(vertex_reflected - vertex_indirect)[mesh.tris]  # (E, 3, 2) direct
             hi_, lo_ = lum.max(axis=1), lum.min(axis=1)
             self.sharp = ((hi_ - lo_) > SHARP_JUMP * np.maximum(hi_, 1e-30)).any(axis=1)
