@@ -93,7 +93,6 @@ class DirectLight:
             sl = slice(s, s + CHUNK_POINTS)
             # geometry from the point itself; only the shadow rays start off the surface
             p = points[sl]
-            self._origin = _offset_origin(p, geo_normals[sl], self.eps)
             if include_emitters and len(self.emitters):
                 out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng, mis_gather)
             for light in self.lights:
@@ -131,7 +130,7 @@ class DirectLight:
             f *= wgt[:, None]
         idx = np.nonzero(ok)[0]
         if len(idx):
-            o = np.repeat(self._origin, samples, axis=0)[idx]
+            o = np.repeat(_offset_origin(p, ng, self.eps), samples, axis=0)[idx]
             blocked = self.engine.occluded(o, w[idx], r[idx] * (1.0 - 1e-4) - 2 * self.eps)
             f[idx[blocked]] = 0.0
         return f.reshape(m, samples, 3).sum(axis=1) / samples
@@ -151,12 +150,12 @@ class DirectLight:
         return gather * p_bsdf / (gather * p_bsdf + light_samples * p_light)
 
     # -- light sources -----------------------------------------------------------------
-    def _visible(self, count, w, dist, ok):
-        """Shadow rays from the offset origins (``count`` rays per point)."""
+    def _visible(self, origin, count, w, dist, ok):
+        """Shadow rays from the offset ``origin`` of each point (``count`` rays per point)."""
         idx = np.nonzero(ok)[0]
         vis = ok.copy()
         if len(idx):
-            o = np.repeat(self._origin, count, axis=0)[idx]
+            o = np.repeat(origin, count, axis=0)[idx]
             vis[idx[self.engine.occluded(o, w[idx], dist[idx] - 2 * self.eps)]] = False
         return vis
 
@@ -185,7 +184,7 @@ class DirectLight:
             if isinstance(light, SpotLight):
                 e = e * spot_factor(light, -w)
                 ok &= e > 0
-            e = e * self._visible(count, w, dist, ok)
+            e = e * self._visible(_offset_origin(p, ng, self.eps), count, w, dist, ok)
             return (e.reshape(m, count).mean(axis=1))[:, None] * np.asarray(light.intensity, float)
         if isinstance(light, AreaLight):
             return self._area(light, p, n, ng, samples, rng)
@@ -207,7 +206,7 @@ class DirectLight:
         cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
         cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
         ok = (cos_r > 0) & (cos_g > 0)
-        vis = self._visible(count, w, np.full(len(pr), np.inf), ok)
+        vis = self._visible(_offset_origin(p, ng, self.eps), count, w, np.full(len(pr), np.inf), ok)
         e = np.where(vis, cos_r, 0.0)
         return e.reshape(m, count).mean(axis=1)[:, None] * np.asarray(light.irradiance, float)
 
@@ -236,5 +235,5 @@ class DirectLight:
         cos_l = -(w @ normalize(np.asarray(light.normal, float)))
         ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
         g = np.where(ok, cos_r * cos_l / np.maximum(r2, 1e-30), 0.0) * area
-        g = g * self._visible(samples, w, dist, ok)
+        g = g * self._visible(_offset_origin(p, ng, self.eps), samples, w, dist, ok)
         return g.reshape(m, samples).mean(axis=1)[:, None] * np.asarray(light.radiance, float)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -32,6 +33,7 @@ from .vertex import (
 )
 
 EPS = 1e-5  # ray offset, normalised units
+GATHER_WORKERS = 2  # chunks of the final gather in flight at once
 REFINE_LIGHT_SAMPLES = 16
 ELEMENT_LIGHT_SAMPLES = 16
 ELEMENT_GATHER_RAYS = 32
@@ -199,7 +201,8 @@ class BakeJob:
         if not (self.valid & (self.flags & SceneInput.OCCLUDER > 0)).any():
             raise BakeInputError(
                 "No surface casts shadows or receives light: enable 'Casts Shadows' on at "
-                "least one object")
+                "least one object"
+            )
         self.h = st.max_element_size / self.scale if st.max_element_size > 0 else 1.0 / 20
         self.h_patch = st.max_patch_size / self.scale if st.max_patch_size > 0 else 4 * self.h
         self.h_min = st.min_element_size / self.scale if st.min_element_size > 0 else self.h / 8
@@ -431,18 +434,30 @@ class BakeJob:
         t_g = time.perf_counter()
         rays0 = self.engine.rays_cast
         chunk = 512
-        for s in range(0, n, chunk):
-            sl = slice(s, s + chunk)
+        starts = list(range(0, n, chunk))
+        # one generator per chunk, drawn in order: the same seed gives the same bake
+        # however the worker threads interleave
+        seeds = self.rng.integers(0, 2**63, size=len(starts))
+
+        def work(k: int) -> None:
+            sl = slice(starts[k], starts[k] + chunk)
             direct[sl], indirect[sl], hmean[sl] = gatherer.parts(
                 smp.position[sl],
                 smp.normal[sl],
                 smp.geo_normal[sl],
                 st.gather_rays,
                 st.light_samples,
-                self.rng,
+                np.random.default_rng(seeds[k]),
             )
-            self.fraction = 0.7 + 0.3 * min(1.0, (s + chunk) / max(n, 1))
-            yield
+
+        # Two chunks in flight: numpy work on one overlaps Embree's on the other (both
+        # release the GIL), which keeps both cores busy.
+        workers = 1 if st.threads == 1 else GATHER_WORKERS
+        with ThreadPoolExecutor(workers) as pool:
+            for k0 in range(0, len(starts), workers):
+                list(pool.map(work, range(k0, min(k0 + workers, len(starts)))))
+                self.fraction = 0.7 + 0.3 * min(1.0, (k0 + workers) * chunk / max(n, 1))
+                yield
         indirect = smooth_indirect(
             indirect,
             hmean,

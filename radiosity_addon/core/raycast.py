@@ -6,6 +6,7 @@ Coordinates should be normalised to about unit size by the caller: engines take 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -37,6 +38,10 @@ class RayEngine:
     def close(self) -> None:
         """Release worker threads."""
 
+    def _count(self, n: int) -> None:
+        with self._count_lock:  # callers may cast from several threads
+            self.rays_cast += n
+
 
 class EmbreeEngine(RayEngine):
     """Embree 4 via embreex. ``run`` releases the GIL, so chunks run on all cores."""
@@ -52,6 +57,7 @@ class EmbreeEngine(RayEngine):
         self._threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
         self.rays_cast = 0
+        self._count_lock = threading.Lock()
 
     def _map(self, fn, n: int):
         slices = [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
@@ -63,7 +69,7 @@ class EmbreeEngine(RayEngine):
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)
-        self.rays_cast += n
+        self._count(n)
         prim = np.empty(n, np.int64)
         t = np.empty(n, np.float64)
         u = np.empty(n, np.float64)
@@ -85,7 +91,7 @@ class EmbreeEngine(RayEngine):
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         f = np.ascontiguousarray(np.minimum(tfar, 1e30), dtype=np.float32)
         n = len(o)
-        self.rays_cast += n
+        self._count(n)
         out = np.empty(n, bool)
 
         def run(s: slice) -> None:
@@ -115,10 +121,11 @@ class BVHEngine(RayEngine):
         self._corners = np.asarray(corners, dtype=np.float64)
         self._vector = Vector
         self.rays_cast = 0
+        self._count_lock = threading.Lock()
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         n = len(origins)
-        self.rays_cast += n
+        self._count(n)
         prim = np.full(n, -1, np.int64)
         t = np.full(n, np.inf)
         vec = self._vector
@@ -137,7 +144,7 @@ class BVHEngine(RayEngine):
 
     def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
         n = len(origins)
-        self.rays_cast += n
+        self._count(n)
         out = np.zeros(n, bool)
         vec = self._vector
         for i in range(n):
