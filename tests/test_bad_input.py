@@ -340,10 +340,14 @@ def _region_means(obj):
 
 
 def test_negative_scale_bakes_like_positive_scale():
+    # the shadow under the cube is lit by bounces only: enough gather rays that its mean
+    # is not decided by sampling noise (at 48 rays two seeds differ by 2×)
     floor, cube = _cube_over_floor("plain")
+    bpy.context.scene.radiosity.gather_rays = 384
     bake_ok()
     ref_floor, ref_cube = _region_means(floor), colors(cube)
     floor, cube = _cube_over_floor("mirrored")
+    bpy.context.scene.radiosity.gather_rays = 384
     bake_ok()
     got = _region_means(floor)
     assert np.all(np.abs(got - ref_floor) <= np.array([0.1, 0.1, 0.25]) * ref_floor), (
