@@ -164,3 +164,28 @@ def test_crease_angle_decides_shared_vertex_values(fold, shared):
     assert (abs(flat - tilted) < 1e-12) == shared
     if not shared:  # each side keeps its own Lambert value
         assert flat == pytest.approx(RHO / np.pi * 3.0 * 0.8, rel=1e-3)
+
+
+def test_element_output_gathers_at_the_refined_vertices():
+    # baked copies carry the element mesh: with element_output its vertices get the same
+    # exact evaluation as the input corners (here: analytic point light, nothing bounces)
+    from radiosity_addon.core.job import BakeJob
+
+    sc = floor(cuts=2)
+    p = np.array([0.3, -0.2, 1.0])
+    sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
+    job = BakeJob(sc, BakeSettings(max_element_size=0.2), element_output=True)
+    while not job.step(1.0):
+        pass
+    res = job.result()
+    assert len(res.element_vertices) > 4 * len(sc.vertices)  # refined, not the input
+    d = p - res.element_vertices
+    r = np.linalg.norm(d, axis=1)
+    want = RHO / np.pi * ((d[:, 2] / r) / r**2)[:, None] * np.array([[5.0, 2.0, 1.0]])
+    assert np.allclose(res.element_vertex_radiance, want, rtol=2e-3)
+    # the gather really ran at every refined vertex (and does not without the option)
+    assert res.stats["element_gather_rays"] >= 512 * len(res.element_vertices)
+    plain = BakeJob(sc, BakeSettings(max_element_size=0.2))
+    while not plain.step(1.0):
+        pass
+    assert "element_gather_rays" not in plain.result().stats

@@ -352,7 +352,10 @@ class BakeSession:
                 raise BakeInputError(self._nothing_to_bake())
             _check_name_is_free(extraction, opts, attributes)
             _check_occluders(extraction.scene)
-            job = BakeJob(extraction.scene, self.settings)
+            copies = opts.output_mode == "COPIES" or any(
+                t.receives and getattr(t, "needs_copy", False) for t in extraction.targets)
+            # baked copies show the refined mesh's vertices: gather there as well
+            job = BakeJob(extraction.scene, self.settings, element_output=copies)
         except BaseException:
             hidden.restore()
             self._edit.restore()

@@ -25,6 +25,7 @@ from .settings import BakeResult, BakeSettings, Progress
 from .shooting import Shooter
 from .vertex import (
     Gatherer,
+    Samples,
     corner_samples,
     element_vertex_samples,
     match_vertices,
@@ -104,8 +105,13 @@ def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
 class BakeJob:
     """One bake. Construct (validates), call ``step`` until it returns True, then ``result``."""
 
-    def __init__(self, scene: SceneInput, settings: BakeSettings | None = None) -> None:
+    def __init__(
+        self, scene: SceneInput, settings: BakeSettings | None = None, element_output: bool = False
+    ) -> None:
+        """``element_output``: also run the final gather at the refined mesh's vertices
+        (for baked copies); otherwise they get the element solution's smooth values."""
         validate(scene)
+        self.element_output = element_output
         self.settings = settings or BakeSettings()
         self.input = scene
         self.scene, self.center, self.scale = normalised(scene)
@@ -429,10 +435,52 @@ class BakeJob:
             reflectance=self.rho_e,
         )
         smp = self.samples
-        n = len(smp)
-        direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
         t_g = time.perf_counter()
         rays0 = self.engine.rays_cast
+        direct, indirect, hmean = yield from self._gather_at(gatherer, smp, 0.7, 0.3)
+        indirect = smooth_indirect(
+            indirect,
+            hmean,
+            smp.vertex_position,
+            self._sample_edges(),
+            st.smoothing_radius,
+            st.smoothing_passes,
+        )
+        out = smp.emission + smp.reflectance * (direct + indirect)
+        self.stats["gather_seconds"] = time.perf_counter() - t_g
+        self.stats["gather_rays"] = self.engine.rays_cast - rays0
+        corner = np.where(self.corner_sample[..., None] >= 0, out[self.corner_sample], 0.0)
+        if self.element_output:
+            esmp = element_vertex_samples(mesh, self.rho_e, self.emit_e)
+            rays1 = self.engine.rays_cast
+            ed, ei, _ = yield from self._gather_at(gatherer, esmp, 0.95, 0.05)
+            self.stats["element_gather_rays"] = self.engine.rays_cast - rays1
+            ev_rad = esmp.emission + esmp.reflectance * (ed + ei)
+        else:
+            ev_rad = self.emit_e_vertex(vr)
+        self.stats.update(
+            shots=sh.shots,
+            samples=len(smp),
+            rays=self.engine.rays_cast,
+            seconds=time.perf_counter() - self.t0,
+        )
+        self.close()
+        self._result = BakeResult(
+            corner_radiance=corner,
+            element_vertices=mesh.vertices * self.scale + self.center,
+            element_triangles=mesh.tris,
+            element_source=self._sel[mesh.source],
+            element_vertex_radiance=ev_rad,
+            element_radiance=sh.L[:, 0] + self.emit_e,
+            stats=self.stats,
+        )
+
+    def _gather_at(self, gatherer: Gatherer, smp: Samples, start: float, span: float):
+        """Direct light and final gather at samples, in chunks (a generator: yields between
+        slices; returns (direct, indirect, harmonic mean hit distance))."""
+        st = self.settings
+        n = len(smp)
+        direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
         chunk = 512
         starts = list(range(0, n, chunk))
         # one generator per chunk, drawn in order: the same seed gives the same bake
@@ -456,37 +504,9 @@ class BakeJob:
         with ThreadPoolExecutor(workers) as pool:
             for k0 in range(0, len(starts), workers):
                 list(pool.map(work, range(k0, min(k0 + workers, len(starts)))))
-                self.fraction = 0.7 + 0.3 * min(1.0, (k0 + workers) * chunk / max(n, 1))
+                self.fraction = start + span * min(1.0, (k0 + workers) * chunk / max(n, 1))
                 yield
-        indirect = smooth_indirect(
-            indirect,
-            hmean,
-            smp.vertex_position,
-            self._sample_edges(),
-            st.smoothing_radius,
-            st.smoothing_passes,
-        )
-        out = smp.emission + smp.reflectance * (direct + indirect)
-        self.stats["gather_seconds"] = time.perf_counter() - t_g
-        self.stats["gather_rays"] = self.engine.rays_cast - rays0
-        corner = np.where(self.corner_sample[..., None] >= 0, out[self.corner_sample], 0.0)
-        ev_rad = self.emit_e_vertex(vr)
-        self.stats.update(
-            shots=sh.shots,
-            samples=len(smp),
-            rays=self.engine.rays_cast,
-            seconds=time.perf_counter() - self.t0,
-        )
-        self.close()
-        self._result = BakeResult(
-            corner_radiance=corner,
-            element_vertices=mesh.vertices * self.scale + self.center,
-            element_triangles=mesh.tris,
-            element_source=self._sel[mesh.source],
-            element_vertex_radiance=ev_rad,
-            element_radiance=sh.L[:, 0] + self.emit_e,
-            stats=self.stats,
-        )
+        return direct, indirect, hmean
 
     def _sample_edges(self) -> np.ndarray:
         """Pairs of output samples joined by an edge of an input triangle."""
