@@ -165,6 +165,8 @@ def test_help():
     for option in ("--output", "--overwrite", "--hemicube-resolution", "--gather-rays",
                    "--mode", "--attribute-name", "--data-type", "--exposure", "--scope"):
         assert option in proc.stdout
+    # the options carry the panel's own tooltips (one source for UI and CLI)
+    assert "collect bounced (indirect)" in " ".join(proc.stdout.split())
     assert run_cli("--help").returncode == 0
 
 

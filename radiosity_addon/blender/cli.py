@@ -71,9 +71,12 @@ _ENUMS = {
 def _prop_help(name: str, fallback: str = "") -> str:
     """The panel tooltip of a scene setting, so the CLI and the UI say the same thing."""
     try:
+        from . import properties
         from .properties import RadiosityBakeSettings
 
         deferred = RadiosityBakeSettings.__annotations__.get(name)
+        if isinstance(deferred, str):  # postponed annotations: evaluate our own expression
+            deferred = eval(deferred, vars(properties))  # noqa: S307
         text = deferred.keywords.get("description", "") if deferred is not None else ""
     except Exception:  # noqa: BLE001 - help text only
         text = ""
