@@ -69,7 +69,7 @@ SCENES = {
 CYCLES_SAMPLES = {"small": (16, 64, 256, 1024), "dense": (16, 64, 256), "tiny": (4, 16)}
 CURVE_SEED = 0
 # samples per run and seeds of the runs whose mean is the reference
-REFERENCE = {"small": (1024, (1, 2)), "dense": (256, (1, 2)), "tiny": (64, (1, 2))}
+REFERENCE = {"small": (1024, (1, 2)), "dense": (256, (1, 2, 3, 4)), "tiny": (64, (1, 2))}
 REPEATS = {"small": 3, "dense": 3, "tiny": 1}
 QUICK_PRESETS = {"default": {"gather_rays": 32, "light_samples": 16, "hemicube_resolution": 16,
                              "max_element_size": 0.08, "refinement_passes": 0}}
@@ -125,16 +125,31 @@ def minus_noise(err: float, noise: float) -> float:
 
 
 def fit_cycles(samples, errors, seconds) -> dict:
-    """error = c / √n (least squares in log space), time = a + b n (least squares)."""
+    """error = c / √n (least squares in log space); times kept for ``cycles_time``;
+    ``a``, ``b``: least-squares time = a + b n, for information."""
     n = np.asarray(samples, float)
     e = np.asarray(errors, float)
     t = np.asarray(seconds, float)
     ok = e > 0
     c = float(np.exp(np.mean(np.log(e[ok]) + 0.5 * np.log(n[ok])))) if ok.any() else float("nan")
-    b, a = np.polyfit(n, t, 1) if len(n) >= 2 else (0.0, 0.0)
-    if not (b > 0 and a >= 0):  # noisy timings of tiny runs: time ∝ samples instead
-        a, b = 0.0, float(np.sum(t * n) / np.sum(n * n))
-    return {"c": c, "a": float(a), "b": float(b)}
+    b, a = np.polyfit(n, t, 1) if len(n) >= 2 else (t[0] / n[0], 0.0)
+    order = np.argsort(n)
+    return {"c": c, "a": float(a), "b": float(b),
+            "samples": n[order].tolist(), "seconds": t[order].tolist()}
+
+
+def cycles_time(fit: dict, n: float) -> float:
+    """Cycles time at ``n`` samples: piecewise linear in n through the measured runs; above
+    them the last segment's slope (the marginal cost per sample), below them ∝ n."""
+    ns, ts = np.asarray(fit["samples"]), np.asarray(fit["seconds"])
+    if n <= ns[0]:
+        return float(ts[0] * n / ns[0])
+    if n <= ns[-1]:
+        return float(np.interp(n, ns, ts))
+    slope = (ts[-1] - ts[-2]) / (ns[-1] - ns[-2]) if len(ns) > 1 else 0.0
+    if not slope > 0:
+        slope = ts[-1] / ns[-1]
+    return float(ts[-1] + slope * (n - ns[-1]))
 
 
 def cycles_match(fit: dict, error: float) -> tuple[float, float]:
@@ -142,7 +157,26 @@ def cycles_match(fit: dict, error: float) -> tuple[float, float]:
     if not error > 0:
         return float("inf"), float("inf")
     n = (fit["c"] / error) ** 2
-    return float(n), float(fit["a"] + fit["b"] * n)
+    return float(n), cycles_time(fit, n)
+
+
+def core_fingerprint() -> dict:
+    """Which core was measured: git HEAD, whether radiosity_addon/ differs from it, and a
+    hash of the working-tree core sources (the core is tuned while benchmarks run)."""
+    h = hashlib.sha1()
+    for f in sorted((REPO / "radiosity_addon" / "core").glob("*.py")):
+        h.update(f.name.encode() + f.read_bytes())
+
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True,
+                                  timeout=30).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    return {"git_head": git("rev-parse", "--short", "HEAD"),
+            "core_dirty": bool(git("status", "--porcelain", "--", "radiosity_addon/core")),
+            "core_sha1": h.hexdigest()[:12]}
 
 
 # --------------------------------------------------------------------------- scenes (bpy)
@@ -259,31 +293,45 @@ def read_scene(path: Path):
 
 
 def cycles_run(name: str, sc, info: dict, samples: int, seed: int, cache: Path,
-               log=print) -> dict:
-    """One Cycles vertex bake, from the cache when it is there."""
+               log=print, timings: int = 1) -> dict:
+    """One Cycles vertex bake, from the cache when it is there.  ``timings``: bake again
+    (same seed, same result) until that many times are on record; ``seconds`` is their
+    median, ``load`` the 1-minute load average after each."""
     from bench.cycles_reference import cycles_vertex_bake
 
     key = (f"cycles_{name}_cuts{SCENES[name]['cuts']}_blender{info['blender']}"
            f"_n{samples}_seed{seed}_{info['hash']}_v{REFERENCE_VERSION}.npz")
     path = cache / key
+    colors, secs, bake_secs, loads = None, [], [], []
     if path.exists():
         d = np.load(path)
-        load = d["load_average"].tolist() if "load_average" in d else None
-        return {"colors": d["colors"], "seconds": float(d["seconds"]),
-                "bake_seconds": float(d["bake_seconds"]), "cached": True, "load": load}
-    log(f"  cycles {name}: {samples} samples, seed {seed} ({info['vertices']} vertices) ...")
-    timing: dict = {}
-    t0 = time.perf_counter()
-    colors = cycles_vertex_bake(sc, samples=samples, seed=seed, timing=timing)
-    seconds = time.perf_counter() - t0
-    cache.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, colors=colors, seconds=seconds, bake_seconds=timing["bake_seconds"],
-             samples=samples, seed=seed, load_average=np.array(os.getloadavg()))
-    os.replace(tmp, path)
-    log(f"    {seconds:.1f} s (bake call {timing['bake_seconds']:.1f} s)")
-    return {"colors": colors, "seconds": seconds, "bake_seconds": timing["bake_seconds"],
-            "cached": False, "load": list(os.getloadavg())}
+        colors = d["colors"]
+        secs = d["seconds_all"].tolist() if "seconds_all" in d else [float(d["seconds"])]
+        bake_secs = (d["bake_seconds_all"].tolist() if "bake_seconds_all" in d
+                     else [float(d["bake_seconds"])])
+        loads = (d["load_all"].tolist() if "load_all" in d
+                 else [float(d["load_average"][0])] if "load_average" in d else [float("nan")])
+    while colors is None or len(secs) < timings:
+        log(f"  cycles {name}: {samples} samples, seed {seed} ({info['vertices']} vertices)"
+            f" run {len(secs) + 1} ...")
+        timing: dict = {}
+        t0 = time.perf_counter()
+        c = cycles_vertex_bake(sc, samples=samples, seed=seed, timing=timing)
+        secs.append(time.perf_counter() - t0)
+        bake_secs.append(timing["bake_seconds"])
+        loads.append(os.getloadavg()[0])
+        if colors is None:
+            colors = c
+        log(f"    {secs[-1]:.1f} s (bake call {bake_secs[-1]:.1f} s), load {loads[-1]:.1f}")
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, colors=colors, seconds=statistics.median(secs),
+                 seconds_all=np.array(secs), bake_seconds=statistics.median(bake_secs),
+                 bake_seconds_all=np.array(bake_secs), load_all=np.array(loads),
+                 samples=samples, seed=seed)
+        os.replace(tmp, path)
+    return {"colors": colors, "seconds": statistics.median(secs),
+            "bake_seconds": statistics.median(bake_secs), "seconds_all": secs, "load": loads}
 
 
 # --------------------------------------------------------------------------- our bake (worker)
@@ -299,6 +347,8 @@ def _rss_kb() -> int:
 
 def worker_bake(scene_path: str, preset_json: str, out_path: str, embree: bool) -> None:
     """In a fresh process: one bake, its time, CPU use and peak RSS (+ raw Embree rays/s)."""
+    from dataclasses import asdict
+
     import embreex  # noqa: F401  (imported before the baseline, as the bake needs it)
 
     from radiosity_addon.core.job import bake
@@ -322,6 +372,8 @@ def worker_bake(scene_path: str, preset_json: str, out_path: str, embree: bool) 
         "rss_before_mb": rss0 / 1024,
         "peak_rss_mb": ru1.ru_maxrss / 1024,
         "stats": stats,
+        "resolved_settings": asdict(settings),
+        "core": core_fingerprint(),
     }
     if embree:
         out["embree"] = raw_embree(res.element_vertices, res.element_triangles)
@@ -433,8 +485,10 @@ def bench_scene(name: str, presets: dict, args, log=print) -> dict:
     sc, info = load_scene(name)
     mask = ~info["emitting"]
     ref_samples, ref_seeds = REFERENCE[name]
+    if args.ref_runs:
+        ref_seeds = tuple(range(1, args.ref_runs + 1))
     # the cheap curve runs first: their times are the ones that go in the table
-    curve_runs = [cycles_run(name, sc, info, n, CURVE_SEED, cache, log)
+    curve_runs = [cycles_run(name, sc, info, n, CURVE_SEED, cache, log, args.cycles_timings)
                   for n in CYCLES_SAMPLES[name]]
     ref_runs = [cycles_run(name, sc, info, ref_samples, s, cache, log) for s in ref_seeds]
     ref = np.mean([r["colors"] for r in ref_runs], axis=0)
@@ -443,8 +497,8 @@ def bench_scene(name: str, presets: dict, args, log=print) -> dict:
     for n, r in zip(CYCLES_SAMPLES[name], curve_runs, strict=True):
         e = relative_rmse(r["colors"], ref, mask)
         curve.append({"samples": n, "seconds": r["seconds"], "bake_seconds": r["bake_seconds"],
-                      "error": e, "error_corr": minus_noise(e, noise),
-                      "load_average_after": r["load"]})
+                      "seconds_all": r["seconds_all"], "error": e,
+                      "error_corr": minus_noise(e, noise), "load_average_after": r["load"]})
     result = {
         "scene": name,
         "cuts": SCENES[name]["cuts"],
@@ -465,17 +519,12 @@ def bench_scene(name: str, presets: dict, args, log=print) -> dict:
         },
         "cycles": curve,
     }
-    # error fit on the curve runs; time fit on every Cycles run of the scene (the
-    # reference runs are timed the same way and make the slope less noisy)
+    # error and time fits on the curve runs only (the long reference runs may share the
+    # machine with other work and are not timed for the table)
     fit = fit_cycles([c["samples"] for c in curve], [c["error_corr"] for c in curve],
                      [c["seconds"] for c in curve])
     fit_raw = fit_cycles([c["samples"] for c in curve], [c["error"] for c in curve],
                          [c["seconds"] for c in curve])
-    tfit = fit_cycles([c["samples"] for c in curve] + [ref_samples] * len(ref_runs),
-                      [1.0] * (len(curve) + len(ref_runs)),
-                      [c["seconds"] for c in curve] + [r["seconds"] for r in ref_runs])
-    for f in (fit, fit_raw):
-        f["a"], f["b"] = tfit["a"], tfit["b"]
     result["cycles_fit"] = fit
     if args.refs_only:
         return result
@@ -504,8 +553,13 @@ def bench_scene(name: str, presets: dict, args, log=print) -> dict:
             t_med = statistics.median(r["wall_seconds"] for r in runs)
             n_match, t_match = cycles_match(fit, e_corr)
             n_match_raw, t_match_raw = cycles_match(fit_raw, e)
+            cores = {json.dumps(r["core"], sort_keys=True) for r in runs}
+            if len(cores) > 1:
+                log(f"  warning: the core changed between the '{pname}' runs: {cores}")
             entry = {
                 "settings": preset,
+                "resolved_settings": first["resolved_settings"],
+                "core": [json.loads(c) for c in sorted(cores)],
                 "seconds_median": t_med,
                 "seconds_runs": [r["wall_seconds"] for r in runs],
                 "error": e,
@@ -569,6 +623,11 @@ def table(results: dict) -> str:
             f"{100 * ref['noise_rel']:.2f} % (relative RMSE); "
             "`err corr` = error with that noise removed in quadrature.")
         lines.append("")
+        cores = sorted({f"{c['git_head']}{'+dirty ' + c['core_sha1'] if c['core_dirty'] else ''}"
+                        for o in r.get("radiosity", {}).values() for c in o.get("core", [])})
+        if cores:
+            lines.append(f"Core measured: {', '.join(cores)}.")
+            lines.append("")
         lines.append("| renderer | time | err | err corr | elements | patches | shots | rays "
                      "| Mrays/s | peak RSS | cores busy |")
         lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
@@ -586,8 +645,10 @@ def table(results: dict) -> str:
                 f"| {100 * c['error_corr']:.2f} % | | | | | | | |")
         lines.append("")
         f = r["cycles_fit"]
-        lines.append(f"Cycles fit: error = {100 * f['c']:.1f} % / √spp, time = {f['a']:.2f} s + "
-                     f"{1000 * f['b']:.1f} ms × spp.")
+        lines.append(f"Cycles fit: error = {100 * f['c']:.1f} % / √spp (on `err corr`); time at "
+                     "n spp interpolated linearly in n between the runs, beyond them with the "
+                     f"last segment's slope (least squares: {f['a']:.1f} s + "
+                     f"{1000 * f['b']:.0f} ms × spp).")
         lines.append("")
         if r.get("radiosity"):
             lines.append("| Radiosity Bake | Cycles spp for equal error | Cycles time | "
@@ -699,13 +760,15 @@ class Canvas:
 
 
 def plot(results: dict, path: Path) -> None:
-    """Log-log error vs. time: Cycles curves (circles, fit dashed), Radiosity Bake
-    presets (squares = default, diamonds = high), one colour per scene."""
+    """Log-log error (reference noise removed) vs. time: Cycles curves (circles, fit
+    dashed), Radiosity Bake presets (squares = default, diamonds = high), a colour per
+    scene."""
     scenes = results.get("scenes", {})
     pts = []
     for r in scenes.values():
-        pts += [(c["seconds"], c["error"]) for c in r["cycles"]]
-        pts += [(o["seconds_median"], o["error"]) for o in r.get("radiosity", {}).values()]
+        pts += [(c["seconds"], c["error_corr"]) for c in r["cycles"]]
+        pts += [(o["seconds_median"], o["error_corr"]) for o in r.get("radiosity", {}).values()]
+    pts = [p for p in pts if p[0] > 0 and p[1] > 0]
     if not pts:
         return
     t = np.array([p[0] for p in pts])
@@ -738,30 +801,38 @@ def plot(results: dict, path: Path) -> None:
     cv.line(L, T, L, H - B, black)
     cv.line(L, H - B, W - R, H - B, black)
     cv.text((L + W - R) / 2, H - 35, "TIME (S, LOG)", scale=2, anchor="center")
-    cv.text(10, 20, "RELATIVE RMSE VS CYCLES REFERENCE (LOG) - CORNELL BOX", scale=2)
+    cv.text(10, 14, "CORNELL BOX: RELATIVE RMSE VS CYCLES REFERENCE (LOG),", scale=2)
+    cv.text(10, 34, "REFERENCE NOISE REMOVED IN QUADRATURE", scale=2)
     colors = [(200, 40, 40), (30, 90, 200), (30, 150, 60), (150, 60, 180)]
     ly = T + 10
     for i, (name, r) in enumerate(scenes.items()):
         col = colors[i % len(colors)]
-        cyc = sorted(r["cycles"], key=lambda c: c["samples"])
+        cyc = [c for c in sorted(r["cycles"], key=lambda c: c["samples"]) if c["error_corr"] > 0]
         for a, b in zip(cyc, cyc[1:], strict=False):
-            cv.line(X(a["seconds"]), Y(a["error"]), X(b["seconds"]), Y(b["error"]), col, 3)
+            cv.line(X(a["seconds"]), Y(a["error_corr"]), X(b["seconds"]), Y(b["error_corr"]),
+                    col, 3)
         f = r["cycles_fit"]
-        ns = np.geomspace(cyc[0]["samples"], cyc[-1]["samples"] * 64, 60)
-        ts, es = f["a"] + f["b"] * ns, f["c"] / np.sqrt(ns)
+        ns = np.geomspace(f["samples"][0] / 4, f["samples"][-1] * 64, 80)
+        ts = np.array([cycles_time(f, x) for x in ns])
+        es = f["c"] / np.sqrt(ns)
         for j in range(len(ns) - 1):
-            if ts[j] > 0 and ts[j + 1] <= 10**lt1 and es[j + 1] >= 10**le0 and es[j] <= 10**le1:
+            inside = (10**lt0 <= ts[j] and ts[j + 1] <= 10**lt1
+                      and 10**le0 <= es[j + 1] and es[j] <= 10**le1)
+            if inside:
                 cv.line(X(ts[j]), Y(es[j]), X(ts[j + 1]), Y(es[j + 1]), col, 1, dash=4)
         for c in cyc:
-            cv.marker(X(c["seconds"]), Y(c["error"]), col, "o")
-            cv.text(X(c["seconds"]) + 7, Y(c["error"]) + 6, f"{c['samples']}", col, scale=1)
+            cv.marker(X(c["seconds"]), Y(c["error_corr"]), col, "o")
+            cv.text(X(c["seconds"]) + 8, Y(c["error_corr"]) + 6, f"{c['samples']}", col,
+                    scale=1)
         for pname, o in r.get("radiosity", {}).items():
-            cv.marker(X(o["seconds_median"]), Y(o["error"]), col,
-                      "s" if pname == "default" else "d", 6)
-        cv.text(W - R - 330, ly, f"{name.upper()} ({r['vertices']} VERTS)", col, scale=2)
+            if o["error_corr"] > 0:
+                cv.marker(X(o["seconds_median"]), Y(o["error_corr"]), col,
+                          "s" if pname == "default" else "d", 6)
+        cv.text(L + 12, ly, f"{name.upper()}: {r['vertices']} VERTICES", col, scale=2)
         ly += 20
-    cv.text(W - R - 330, ly, "O CYCLES (SPP), DASH: FIT", scale=2)
-    cv.text(W - R - 330, ly + 20, "SQUARE: RB DEFAULT, DIAMOND: HIGH", scale=2)
+    ly = H - B - 50
+    cv.text(L + 12, ly, "CIRCLES: CYCLES (SPP), DASHED: ERROR = C/SQRT(SPP)", scale=2)
+    cv.text(L + 12, ly + 20, "SQUARE: RADIOSITY DEFAULT, DIAMOND: HIGH", scale=2)
     cv.png(path)
 
 
@@ -807,6 +878,10 @@ def main(argv=None) -> int:
                     help="tiny scene (cuts 4), few samples, cheap settings: a smoke run")
     ap.add_argument("--refs-only", action="store_true", help="only the Cycles runs")
     ap.add_argument("--repeats", type=int, default=0, help="bakes per preset (median)")
+    ap.add_argument("--ref-runs", type=int, default=0,
+                    help="reference = mean of this many runs (seeds 1..N) instead of REFERENCE")
+    ap.add_argument("--cycles-timings", type=int, default=1,
+                    help="time each Cycles curve run this often (median; cached)")
     ap.add_argument("--cache", default=str(CACHE))
     ap.add_argument("--out", default=None, help="directory for results.json, table, plot "
                                                 "(default: bench/ and docs/)")

@@ -64,7 +64,9 @@ def test_reference_noise_and_fits():
     assert (fit["a"], fit["b"]) == pytest.approx((1.0, 0.01))
     samples, seconds = bvc.cycles_match(fit, 0.01)
     assert samples == pytest.approx(1600)
-    assert seconds == pytest.approx(17.0)
+    assert seconds == pytest.approx(17.0)  # beyond the runs: the last segment's slope
+    assert bvc.cycles_time(fit, 32) == pytest.approx(1.32)  # between runs: linear in n
+    assert bvc.cycles_time(fit, 8) == pytest.approx(1.16 / 2)  # below: ∝ n
 
 
 def test_png_writer(tmp_path):
