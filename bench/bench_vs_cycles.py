@@ -804,7 +804,7 @@ def plot(results: dict, path: Path) -> None:
     cv.text(10, 14, "CORNELL BOX: RELATIVE RMSE VS CYCLES REFERENCE (LOG),", scale=2)
     cv.text(10, 34, "REFERENCE NOISE REMOVED IN QUADRATURE", scale=2)
     colors = [(200, 40, 40), (30, 90, 200), (30, 150, 60), (150, 60, 180)]
-    ly = T + 10
+    ly = H - B - 60 - 20 * len(scenes)
     for i, (name, r) in enumerate(scenes.items()):
         col = colors[i % len(colors)]
         cyc = [c for c in sorted(r["cycles"], key=lambda c: c["samples"]) if c["error_corr"] > 0]
@@ -888,6 +888,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", metavar="PRESET", default=None,
                     help="cProfile one bake of the first --scenes scene with PRESET and write "
                          "bench/profile_<scene>_<preset>.txt (no benchmark)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="rewrite the table and plot from the existing results.json")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("--embree", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -915,7 +917,7 @@ def main(argv=None) -> int:
         except json.JSONDecodeError:
             pass
     results.setdefault("scenes", {})
-    for name in names:
+    for name in [] if args.report_only else names:
         r = bench_scene(name, presets, args)
         old = results["scenes"].get(name, {})
         if args.refs_only and "radiosity" in old:
@@ -923,7 +925,7 @@ def main(argv=None) -> int:
         results["scenes"][name] = r
     import bpy
 
-    results["machine"] = {
+    results["machine"] = results.get("machine", {}) if args.report_only else {
         "cpus": os.cpu_count(),
         "platform": platform.platform(),
         "python": platform.python_version(),
