@@ -4,7 +4,9 @@
 
 Bakes variants of the default settings (more light samples, more gather rays, finer
 hemi-cubes, finer elements, no refinement, "high"), each with seeds 0 and 1, and splits
-the relative RMSE into edge / interior vertices and faces (material + normal).
+the relative RMSE into edge / interior vertices, faces (material + normal) and the
+vertex rows where the blocks stand on the floor.  The last variant is a diagnostic: the
+core's output-sample nudge (vertex.NUDGE) monkeypatched 10x larger.
 noise = RMS difference of the two seeds / √2 (one bake's own noise); bias ≈ what is left
 of the error after our noise and the reference's noise in quadrature.
 Writes bench/error_sources.json.
@@ -40,11 +42,15 @@ VARIANTS = {  # each baked with seeds 0 and 1
     "light_samples 1024": {"light_samples": 1024},
     "gather_rays 2048": {"gather_rays": 2048},
     "hemicube 256": {"hemicube_resolution": 256},
-    "elements / 2 (max_element_size 0.024 m)": {"max_element_size": 0.024},
+    "max_element_size 0.024 m": {"max_element_size": 0.024},
     "no refinement": {"refinement_passes": 0},
     "high": {"hemicube_resolution": 128, "gather_rays": 1024, "light_samples": 256},
     "high + light 1024 + gather 4096": {"hemicube_resolution": 128, "gather_rays": 4096,
                                         "light_samples": 1024},
+    # diagnostic, not a setting: output samples nudged 10x further into their faces
+    "diagnostic: high + light 1024 + gather 4096, vertex.NUDGE x10": (
+        {"hemicube_resolution": 128, "gather_rays": 4096, "light_samples": 1024},
+        {"NUDGE": 2e-3}),
 }
 
 
@@ -78,12 +84,28 @@ def main() -> int:
     labels = np.array([str(sorted(face.get(i, {(0, 0, 0)}))[:60]) for i in range(nv)])
     out = {"core": core_fingerprint()}
     mref = ref[mask].mean()
-    for name, kw in VARIANTS.items():
+    # block side faces where they stand on the floor: z = 0, a horizontal normal, away
+    # from the walls
+    vn = np.zeros((nv, 3))
+    np.add.at(vn, tri.reshape(-1), np.repeat(fn, 3, axis=0))
+    lo, hi = v.min(0), v.max(0)
+    inside = ((v[:, :2] > lo[:2] + 0.01) & (v[:, :2] < hi[:2] - 0.01)).all(1)  # not a wall
+    contact = (mask & inside & (np.abs(v[:, 2]) < 1e-4) & (np.abs(vn[:, 2]) < 1e-6)
+               & (vn[:, :2] != 0).any(1))
+    import radiosity_addon.core.vertex as core_vertex
+
+    for name, spec in VARIANTS.items():
+        kw, patch = spec if isinstance(spec, tuple) else (spec, {})
+        saved = {k: getattr(core_vertex, k) for k in patch}
+        for k, val in patch.items():
+            setattr(core_vertex, k, val)
         t0 = time.perf_counter()
         res = bake(sc, BakeSettings(**kw))
         sec = time.perf_counter() - t0
         ours = vertex_values(res.corner_radiance, tri, nv)
         other = vertex_values(bake(sc, BakeSettings(**dict(kw, seed=1))).corner_radiance, tri, nv)
+        for k, val in saved.items():
+            setattr(core_vertex, k, val)
         d = ours - ref
         dn = ours - other
 
@@ -92,6 +114,7 @@ def main() -> int:
 
         row = {
             "settings": kw,
+            "patched": patch,
             "seconds": sec,
             "elements": res.stats["elements"],
             "error": relative_rmse(ours, ref, mask),
@@ -104,6 +127,12 @@ def main() -> int:
             "edge_share": float(np.sum(d[mask & edge] ** 2) / np.sum(d[mask] ** 2)),
             "bias_interior_rgb": (d[mask & ~edge].mean(0) / ref[mask & ~edge].mean(0)).tolist(),
             "bias_edge_rgb": (d[mask & edge].mean(0) / ref[mask & edge].mean(0)).tolist(),
+        }
+        row["contact_rows"] = {
+            "vertices": int(contact.sum()),
+            "mean_rel_diff": float(d[contact].mean() / ref[contact].mean()),
+            "share_of_sq_error": float(np.sum(d[contact] ** 2) / np.sum(d[mask] ** 2)),
+            "error_without": relative_rmse(ours, ref, mask & ~contact),
         }
         row["bias_estimate"] = float(np.sqrt(max(row["error"] ** 2 - row["noise"] ** 2
                                                  - ref_noise ** 2, 0.0)))
@@ -121,7 +150,10 @@ def main() -> int:
               f"{100 * row['noise']:.2f} %  bias≈{100 * row['bias_estimate']:.2f} %  "
               f"(2 seeds {100 * row['error_mean_of_2_seeds']:.2f} %)  edge "
               f"{100 * row['edge']:.2f} / interior {100 * row['interior']:.2f} %, edge share "
-              f"{row['edge_share']:.2f}", flush=True)
+              f"{row['edge_share']:.2f}; block contact rows "
+              f"{100 * row['contact_rows']['mean_rel_diff']:+.1f} %, "
+              f"{row['contact_rows']['share_of_sq_error']:.2f} of the error, without them "
+              f"{100 * row['contact_rows']['error_without']:.2f} %", flush=True)
     (REPO / "bench" / "error_sources.json").write_text(json.dumps(out, indent=1))
     return 0
 
