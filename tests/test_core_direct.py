@@ -99,7 +99,8 @@ def test_emitting_square_matches_the_rectangle_form_factor():
     sc.tri_material = np.concatenate([np.zeros(128, np.int64), np.ones(len(t), np.int64)])
     sc.reflectance = np.array([[RHO] * 3, [0.0] * 3])
     sc.emission = np.array([[0.0] * 3, [10.0] * 3])
-    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=256, seed=2))
+    # σ ≈ 0.15 % per vertex at these counts (0.7 % at 256 + 512): the 1 % bound is 6σ
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024, seed=2))
     centre = int(np.argmin(np.linalg.norm(sc.vertices[:n0], axis=1)))
     got = vertex_values(sc, res)[centre, 0]
     # the emitter is black (ρ = 0): nothing bounces back; floor sees only the square
@@ -120,7 +121,8 @@ def test_area_light_is_a_rectangle_emitter():
             np.array([10.0] * 3),
         )
     ]
-    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=256, seed=2))
+    # σ ≈ 0.15 % per vertex at these counts (0.7 % at 256 + 512): the 1 % bound is 6σ
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024, seed=2))
     centre = int(np.argmin(np.linalg.norm(sc.vertices, axis=1)))
     want = RHO * 10.0 * 4 * rect_corner_ff(0.5, 0.5, 0.5)
     assert vertex_values(sc, res)[centre, 0] == pytest.approx(want, rel=0.01)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scenes import assemble, closed_box, cornell_box
 
+import radiosity_addon.core.job as job_module
 from radiosity_addon.core.errors import BakeCancelled, BakeInputError
 from radiosity_addon.core.gathering import form_factor_rows, gather_solve
 from radiosity_addon.core.job import BakeJob, bake
@@ -31,8 +32,13 @@ def run(scene, settings):
     return job, job.result()
 
 
-def test_white_furnace():
+def test_white_furnace(monkeypatch):
     # closed enclosure, uniform ρ and E everywhere: L = E / (1 - ρ)
+    # Every surface is an emitter here, so the 16 + 32 rays per element vertex of the
+    # first bounce leave ≈ 0.4 % rms per vertex and a 1.0–1.3 % worst vertex (16 seeds);
+    # 128 + 256 bring the worst of 16 seeds to 0.84 %, which the 1 % bound can hold.
+    monkeypatch.setattr(job_module, "ELEMENT_LIGHT_SAMPLES", 128)
+    monkeypatch.setattr(job_module, "ELEMENT_GATHER_RAYS", 256)
     rho, e = 0.6, 1.0
     job, res = run(closed_box(cuts=2, rho=rho, emission=e), COARSE)
     want = e / (1 - rho)

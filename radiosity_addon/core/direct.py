@@ -18,6 +18,7 @@ from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
 
 CHUNK_POINTS = 2048
+LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
 
 
 @dataclass
@@ -103,37 +104,49 @@ class DirectLight:
     def _emitters(self, p, n, ng, samples, rng, mis_gather):
         em = self.emitters
         m = len(p)
-        # 2-D stratified: u picks the element through the power CDF and, rescaled inside
-        # that element's interval, is also its first surface coordinate
-        uv = stratified_2d(samples, rng, m).reshape(-1, 2)
+        # A few stratified sets of points on the emitters per call, each receiver one of
+        # them: 2-D stratified, u picks the element through the power CDF and, rescaled
+        # inside that element's interval, is also its first surface coordinate.
+        npat = min(m, LIGHT_PATTERNS)
+        uv = stratified_2d(samples, rng, npat).reshape(-1, 2)
         u = uv[:, 0]
         k = np.minimum(np.searchsorted(em.cdf, u, side="right"), len(em) - 1)
         lo = np.where(k > 0, em.cdf[np.maximum(k - 1, 0)], 0.0)
         uu = np.clip((u - lo) / np.maximum(em.cdf[k] - lo, 1e-30), 0.0, 1.0 - 1e-12)
-        y = sample_triangles(em.corners[k], uu, uv[:, 1])
-        d = (y.reshape(m, samples, 3) - p[:, None]).reshape(-1, 3)
-        r2 = np.einsum("ij,ij->i", d, d)
-        r = np.sqrt(r2)
-        w = d / np.maximum(r, 1e-30)[:, None]
-        w3 = w.reshape(m, samples, 3)
-        cos_r = np.einsum("msj,mj->ms", w3, n).reshape(-1)
-        cos_g = np.einsum("msj,mj->ms", w3, ng).reshape(-1)
-        cos_e = -np.einsum("ij,ij->i", w, em.normal[k])
-        ok = (cos_r > 0) & (cos_g > 0) & (cos_e > 0) & (r > self.eps)
         pdf_area = em.prob_area[em.index[k]]
-        geom = np.where(ok, cos_r * cos_e / np.maximum(r2, 1e-30), 0.0)
-        f = geom[:, None] * em.radiance[k] / pdf_area[:, None]
+        shape = (npat, samples)
+        pat_y = sample_triangles(em.corners[k], uu, uv[:, 1]).reshape(shape + (3,))
+        pat_n = em.normal[k].reshape(shape + (3,))
+        pat_l = (em.radiance[k] / pdf_area[:, None]).reshape(shape + (3,))
+        pat_pdf = pdf_area.reshape(shape)
+        f32 = np.float32
+        pick = rng.permutation(m) % npat
+        p32 = p.astype(f32)
+        d = np.take(pat_y.astype(f32), pick, axis=0) - p32[:, None]  # (m, S, 3)
+        r2 = np.einsum("msj,msj->ms", d, d)
+        r = np.sqrt(r2)
+        dn = np.matmul(d, n.astype(f32)[:, :, None])[..., 0]  # r·cos at the receiver
+        de = -np.einsum("msj,msj->ms", d, np.take(pat_n.astype(f32), pick, axis=0))
+        ok = (dn > 0) & (de > 0) & (r > self.eps)
+        if np.abs(n - ng).max() > 1e-6:
+            ok &= np.matmul(d, ng.astype(f32)[:, :, None])[..., 0] > 0
+        r4 = np.maximum(r2 * r2, 1e-30)
+        geom = np.where(ok, dn * de / r4, f32(0))  # cos_r cos_e / r²
         if mis_gather > 0:
-            p_light = pdf_area * r2 / np.maximum(cos_e, 1e-30)  # solid-angle pdf of this sample
-            p_bsdf = np.maximum(cos_r, 0.0) / np.pi
-            wgt = samples * p_light / (samples * p_light + mis_gather * p_bsdf)
-            f *= wgt[:, None]
-        idx = np.nonzero(ok)[0]
+            # balance heuristic: solid-angle pdf of this light sample vs the cosine gather
+            p_light = np.take(pat_pdf.astype(f32), pick, axis=0) * r2 * r / np.maximum(de, 1e-30)
+            p_bsdf = np.maximum(dn, 0) / (np.maximum(r, 1e-30) * f32(np.pi))
+            geom *= samples * p_light / np.maximum(samples * p_light + mis_gather * p_bsdf, 1e-30)
+        idx = np.flatnonzero(ok)
         if len(idx):
-            o = np.repeat(_offset_origin(p, ng, self.eps), samples, axis=0)[idx]
-            blocked = self.engine.occluded(o, w[idx], r[idx] * (1.0 - 1e-4) - 2 * self.eps)
-            f[idx[blocked]] = 0.0
-        return f.reshape(m, samples, 3).sum(axis=1) / samples
+            start = _offset_origin(p, ng, self.eps).astype(f32)
+            rr = np.take(r.reshape(-1), idx)
+            w = np.take(d.reshape(-1, 3), idx, axis=0) / rr[:, None]
+            o = np.take(start, idx // samples, axis=0)
+            blocked = self.engine.occluded(o, w, rr * (1.0 - 1e-4) - 2 * self.eps)
+            geom.reshape(-1)[idx[blocked]] = 0.0
+        lum = np.take(pat_l.astype(f32), pick, axis=0)  # (m, S, 3) radiance / pdf
+        return np.matmul(geom[:, None, :], lum)[:, 0].astype(float) / samples
 
     def mis_weight_for_gather(
         self,

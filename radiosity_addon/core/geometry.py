@@ -49,4 +49,7 @@ def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.nd
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
     """Rec. 709 luminance of linear RGB (used only to rank shooters and split elements)."""
-    return rgb @ np.array([0.2126, 0.7152, 0.0722])
+    rgb = np.asarray(rgb)
+    # as one (N, 3) @ (3,) product: matmul over a stack of small matrices is much slower
+    flat = rgb.reshape(-1, 3) @ np.array([0.2126, 0.7152, 0.0722])
+    return flat.reshape(rgb.shape[:-1])

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .arrays import unique_rows
 from .direct import DirectLight, Emitters
 from .errors import BakeCancelled, BakeInputError
 from .geometry import luminance, triangle_areas_normals
@@ -176,6 +177,8 @@ class BakeJob:
         return np.where(self.corner_sample[..., None] >= 0, val[self.corner_sample], 0.0)
 
     def close(self) -> None:
+        if getattr(self, "shooter", None) is not None:
+            self.shooter.close()
         if self.engine is not None:
             self.engine.close()
 
@@ -514,7 +517,7 @@ class BakeJob:
         e = np.concatenate([cs[:, [0, 1]], cs[:, [1, 2]], cs[:, [2, 0]]])
         e = np.sort(e, axis=1)
         e = e[(e[:, 0] != e[:, 1]) & (e[:, 0] >= 0)]
-        return np.unique(e, axis=0)
+        return unique_rows(e)[0]
 
     def emit_e_vertex(self, vr: np.ndarray) -> np.ndarray:
         return vr[:, 0] + vertex_average(self.mesh, self.emit_e)

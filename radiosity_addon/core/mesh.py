@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import unique_rows
 from .geometry import triangle_areas_normals
 
 QUANT = 1e-7  # position quantum (normalised units) that merges shared element vertices
@@ -51,8 +52,7 @@ def plane_groups(corners: np.ndarray, material: np.ndarray, flags: np.ndarray) -
     key = np.column_stack([material, flags, np.round(n * 2000.0), np.round(d * 2e4)]).astype(
         np.int64
     )
-    _, gid = np.unique(key, axis=0, return_inverse=True)
-    return gid.reshape(-1)
+    return unique_rows(key)[2]
 
 
 def _lattice(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,8 +72,8 @@ def _lattice(k: int) -> tuple[np.ndarray, np.ndarray]:
 def merge_vertices(points: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique (group, position) → (vertices, inverse index)."""
     key = np.column_stack([group, np.round(points / QUANT)]).astype(np.int64)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    return points[first], inv.reshape(-1)
+    _, first, inv = unique_rows(key)
+    return points[first], inv
 
 
 def build_elements(
@@ -121,8 +121,7 @@ def build_elements(
 def assign_patches(mesh: ElementMesh, patch_size: float) -> np.ndarray:
     cell = np.floor(mesh.centroids / patch_size).astype(np.int64)
     key = np.column_stack([mesh.group, cell])
-    _, pid = np.unique(key, axis=0, return_inverse=True)
-    return pid.reshape(-1)
+    return unique_rows(key)[2]
 
 
 def _finish(vertices, tris, source, group, patch) -> ElementMesh:

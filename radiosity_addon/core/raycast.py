@@ -17,8 +17,8 @@ CHUNK = 1 << 15  # rays per engine call: large enough to amortise Python, small 
 
 @dataclass
 class Hits:
-    prim: np.ndarray  # (N,) int64 triangle index, -1 where the ray escaped
-    t: np.ndarray  # (N,) distance along the unit direction (inf on a miss)
+    prim: np.ndarray  # (N,) triangle index (int32 from Embree), -1 where the ray escaped
+    t: np.ndarray  # (N,) distance along the unit direction (inf on a miss); float32 from Embree
     u: np.ndarray  # barycentric weight of corner 1
     v: np.ndarray  # barycentric weight of corner 2
 
@@ -70,10 +70,11 @@ class EmbreeEngine(RayEngine):
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)
         self._count(n)
-        prim = np.empty(n, np.int64)
-        t = np.empty(n, np.float64)
-        u = np.empty(n, np.float64)
-        v = np.empty(n, np.float64)
+        # Embree's own dtypes: widening here would only cost memory bandwidth
+        prim = np.empty(n, np.int32)
+        t = np.empty(n, np.float32)
+        u = np.empty(n, np.float32)
+        v = np.empty(n, np.float32)
 
         def run(s: slice) -> None:
             r = self._scene.run(o[s], d[s], output=1)

@@ -4,10 +4,16 @@ Quantities are outgoing *radiance* per element side, L = B / π (Lambertian), so
 shooting update ΔB_j += ρ_j ΔB_i F_ij A_i / A_j holds unchanged for L. Each element has a
 front (0) and a back (1) side; only two-sided elements ever light their back.
 Shots are batched: the patches with the largest unshot power ΔL·A are shot together in
-one ray batch, which keeps Embree busy on every core.
+one ray batch, which keeps Embree busy on every core. Within a batch, the rays of one
+resolution group are cast while the next group is built and the previous one delivered,
+so numpy works while Embree casts; every group is built before any light lands, so the
+result is that of one batch. (Letting a whole batch fly while the next is chosen doubled
+the shots: the next choice cannot see what is about to land.)
 """
 
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -46,12 +52,15 @@ class Shooter:
         pn = np.zeros((npatch, 3))
         np.add.at(pn, mesh.patch, mesh.normal * mesh.area[:, None])
         self.patch_normal = pn / np.maximum(np.linalg.norm(pn, axis=1, keepdims=True), 1e-30)
+        self._normal32 = mesh.normal.astype(np.float32)
         self.unshot = np.zeros((e, 2, 3))  # per element side; patches pick, elements shoot
+        self._unshot_w = np.zeros((e, 2))  # its luminance power, kept up to date
         order = np.argsort(mesh.patch, kind="stable")
         self._order = order
         self._start = np.searchsorted(mesh.patch[order], np.arange(npatch + 1))
         self.shots = 0
         self.initial_power = 0.0
+        self._pool: ThreadPoolExecutor | None = None  # casts one group while numpy works
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
         self.overall_reflectance = 1.0 / (1.0 - np.clip(rho_area, 0.0, 0.999))
 
@@ -69,15 +78,16 @@ class Shooter:
         if keep:
             self.L += side_radiance
         self.unshot += side_radiance
+        self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
         self.initial_power = self.unshot_power()
 
     # -- state -------------------------------------------------------------------------
     def unshot_power(self) -> float:
-        return float((luminance(self.unshot) * self.mesh.area[:, None]).sum())
+        return float(self._unshot_w.sum())
 
     def patch_power(self) -> np.ndarray:
         """(P, 2) unshot power ΔL·A of each patch side."""
-        w = luminance(self.unshot) * self.mesh.area[:, None]
+        w = self._unshot_w
         np_ = len(self.patch_area)
         return np.stack([np.bincount(self.mesh.patch, w[:, s], minlength=np_) for s in range(2)], 1)
 
@@ -112,19 +122,23 @@ class Shooter:
                 res = int(max(MIN_RESOLUTION, 2 * round(self.resolution * np.sqrt(share) / 2)))
             plan.append((int(k), m, res))
             rays += m * ray_count(res)
-        origins, dirs, energy = [], [], []
-        for res in sorted({r for _, _, r in plan}):
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1)
+        flying, cast = [], 0
+        for res in sorted({r for _, _, r in plan}, reverse=True):  # biggest group first
             group = [(k, m) for k, m, r in plan if r == res]
             o, d, en = self._group_rays(group, res)
-            origins.append(o)
-            dirs.append(d)
-            energy.append(en)
-        origins = np.concatenate(origins)
-        dirs = np.concatenate(dirs)
-        energy = np.concatenate(energy)
-        self._deliver(origins, dirs, energy)
+            flying.append((self._pool.submit(self.engine.intersect, o, d), d, en))
+            cast += len(o)
+        for future, d, en in flying:
+            self._deliver(future.result(), d, en)
         self.shots += len(plan)
-        return len(origins)
+        return cast
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def _group_rays(self, group: list[tuple[int, int]], res: int):
         """Rays of patch sides shot at one resolution, and the energy each carries;
@@ -157,39 +171,40 @@ class Shooter:
         n = local.shape[1]
         ff = ff / cubes[cube_of, None]
         u = (np.arange(n)[None, :] + self.rng.random((ncube, n))) / n
-        u = np.take_along_axis(u, np.argsort(self.rng.random((ncube, n)), axis=1), axis=1)
+        u = self.rng.permuted(u, axis=1)  # strata in random pixel order, per cube
         target = (u * (1.0 - 1e-12) + cube_of[:, None]).reshape(-1)
         pick = np.searchsorted(cdf, target, side="right")
         pick = np.clip(pick, 0, len(elems) - 1)
-        e = elems[pick]
+        e = np.take(elems, pick)
         uv = self.rng.random((2, len(e)))
-        pts = sample_triangles(self.mesh.corners[e], uv[0], uv[1])
-        energy = flux[pick] / prob[pick, None] * ff.reshape(-1, 1)
+        pts = sample_triangles(np.take(self.mesh.corners, e, axis=0), uv[0], uv[1])
+        per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
+        energy = np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)
         normal = self.patch_normal[patch] * (1.0 - 2.0 * side)[:, None]
         cn = normal[cube_of]  # (C, 3)
         t, s = orthonormal_frames(cn)
-        world = (
-            local[..., 0:1] * t[:, None]
-            + local[..., 1:2] * s[:, None]
-            + local[..., 2:3] * cn[:, None]
-        ).reshape(-1, 3)
+        frame = np.stack([t, s, cn], axis=1).astype(np.float32)  # (C, 3, 3) rows t, s, n
+        world = np.matmul(local.astype(np.float32), frame).reshape(-1, 3)
         self.unshot[elems, esides] = 0.0
-        origin = pts + np.repeat(cn, n, axis=0) * self.eps
+        self._unshot_w[elems, esides] = 0.0
+        origin = (pts + np.repeat(cn, n, axis=0) * self.eps).astype(np.float32)
         return origin, world, energy
 
-    def _deliver(self, origins: np.ndarray, dirs: np.ndarray, energy: np.ndarray) -> None:
-        hits = self.engine.intersect(origins, dirs)
+    def _deliver(self, hits, dirs: np.ndarray, energy: np.ndarray) -> None:
         ok = np.flatnonzero(hits.prim >= 0)
-        j = hits.prim[ok]
-        cosh = np.einsum("ij,ij->i", dirs[ok], self.mesh.normal[j])
-        side = (cosh > 0).astype(np.int64)
-        good = (side == 0) | self.two_sided[j]
-        slot = (j * 2 + side)[good]
-        en = energy[ok[good]]
-        # sum energy per hit element side, then touch only those
-        uniq, inv = np.unique(slot, return_inverse=True)
-        flux = np.stack([np.bincount(inv, en[:, c], minlength=len(uniq)) for c in range(3)], 1)
-        e, sd = uniq // 2, uniq % 2
+        j = np.take(hits.prim, ok)
+        cosh = np.einsum("ij,ij->i", np.take(dirs, ok, axis=0), np.take(self._normal32, j, axis=0))
+        side = cosh > 0
+        good = ~side | np.take(self.two_sided, j)
+        slot = (2 * j + side)[good]
+        en = np.take(energy, ok[good], axis=0)
+        # sum energy per element side (bincount: no sort), then touch only those hit
+        nslot = 2 * len(self.mesh)
+        count = np.bincount(slot, minlength=nslot)
+        hit = np.flatnonzero(count)
+        flux = np.stack([np.bincount(slot, en[:, c], minlength=nslot)[hit] for c in range(3)], 1)
+        e, sd = hit // 2, hit % 2
         dl = self.rho[e] * flux / self.mesh.area[e, None]
         self.L[e, sd] += dl
         self.unshot[e, sd] += dl
+        self._unshot_w[e, sd] = luminance(self.unshot[e, sd]) * self.mesh.area[e]

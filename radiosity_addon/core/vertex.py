@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import unique_rows
 from .direct import DirectLight
 from .geometry import luminance, normalize, orthonormal_frames
 from .mesh import QUANT, ElementMesh
@@ -27,6 +28,7 @@ CHUNK_SAMPLES = 1024
 SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 8
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
+GATHER_PATTERNS = 32  # stratified direction patterns drawn per gather call
 
 
 @dataclass
@@ -63,16 +65,12 @@ def corner_samples(
     vid = tris.reshape(-1)
     mat = np.repeat(tri_material, 3)
     nrm = normalize(cn.reshape(-1, 3))
-    _, lead, g0 = np.unique(
-        np.column_stack([vid, mat]), axis=0, return_index=True, return_inverse=True
-    )
-    g0 = g0.reshape(-1)
+    _, lead, g0 = unique_rows(np.column_stack([vid, mat]))
     smooth = np.einsum("ij,ij->i", nrm, nrm[lead[g0]]) >= np.cos(crease_angle) - 1e-9
     qn = np.round(nrm * 1000.0).astype(np.int64)
     qn[smooth] = 0  # one shared key for everything smooth with the leader
     key = np.column_stack([g0, smooth, qn])
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
+    _, first, inv = unique_rows(key)
     s = len(first)
     corner_tri = np.repeat(np.arange(t), 3)
     cent = positions[tris].mean(axis=1)
@@ -155,15 +153,18 @@ def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) 
     a = np.column_stack([vgroup, np.round(mesh.vertices / QUANT)]).astype(np.int64)
     b = np.column_stack([group, np.round(positions / QUANT)]).astype(np.int64)
     allk = np.concatenate([a, b])
-    _, inv = np.unique(allk, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    inv = unique_rows(allk)[2]
     lookup = np.full(inv.max() + 1, -1, np.int64)
     lookup[inv[: len(a)]] = np.arange(len(a))
     return lookup[inv[len(a) :]]
 
 
 class Gatherer:
-    """Final gather over the element solution plus direct light, at samples."""
+    """Final gather over the element solution plus direct light, at samples.
+
+    Per-ray work is a handful of table lookups (``np.take``) and batched ``matmul`` in
+    float32: what a hit is worth is precomputed per element side, so the numpy work
+    between Embree calls stays small next to the ray casting itself."""
 
     def __init__(
         self,
@@ -181,19 +182,35 @@ class Gatherer:
         self.mesh = mesh
         self.engine = engine
         self.direct = direct
-        self.vr = vertex_reflected
         self.emission = emission
-        self.two_sided = two_sided
-        self.sky = np.asarray(sky, float)
         self.eps = eps
         self.vi = vertex_indirect
-        self.emits = emission.max(axis=1) > 0
         self.rho = reflectance
-        self.size = mesh.size if vertex_indirect is not None else None
+        e = len(mesh)
+        self.sky_row, self.zero_row = 2 * e, 2 * e + 1
+        # hit value table: row 2·element + side holds the side's three corner radiances;
+        # two extra rows for escaping rays (sky) and rays that gather nothing
+        table = np.zeros((2 * e + 2, 3, 3), np.float32)
+        table[: 2 * e] = vertex_reflected[mesh.tris].transpose(0, 2, 1, 3).reshape(2 * e, 3, 3)
+        self.table = table  # the sky row stays 0: escaping rays are counted in float64
+        self.sky = np.asarray(sky, float)
+        # back faces of one-sided elements gather nothing
+        rows = np.arange(2 * e + 2)
+        rows[1 : 2 * e : 2][~np.asarray(two_sided, bool)] = self.zero_row
+        self.row_of = rows
+        self.normal = mesh.normal.astype(np.float32)
+        emits = emission.max(axis=1) > 0
+        self.emits_row = np.zeros(2 * e + 2, bool)
+        self.emits_row[0 : 2 * e : 2] = emits
+        # hits nearer than this get their direct light exactly (see _gather)
+        self.short_row = np.zeros(2 * e + 2, np.float32)
         if vertex_indirect is not None:
             lum = luminance(vertex_reflected - vertex_indirect)[mesh.tris]  # (E, 3, 2) direct
             hi_, lo_ = lum.max(axis=1), lum.min(axis=1)
-            self.sharp = ((hi_ - lo_) > SHARP_JUMP * np.maximum(hi_, 1e-30)).any(axis=1)
+            sharp = (hi_ - lo_) > SHARP_JUMP * np.maximum(hi_, 1e-30)  # (E, 2)
+            thr = np.where(sharp, SHORT_HIT * mesh.size[:, None], 0.0).reshape(-1)
+            self.short_row[: 2 * e] = thr
+            self.short_row[self.zero_row] = 0.0
 
     def radiance(
         self, p, n, ng, rho, emission, gather: int, light_samples: int, rng: np.random.Generator
@@ -208,90 +225,90 @@ class Gatherer:
         """(direct E/π incl. emitters seen by the gather, gathered indirect radiance,
         harmonic mean distance of the gather hits) at points."""
         e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=gather)
-        indirect, emitted, inv_d = self._gather(p, n, ng, gather, light_samples, rng, split=True)
+        indirect, emitted, inv_d = self._gather(p, n, ng, gather, light_samples, rng)
         hmean = 1.0 / np.maximum(inv_d, 1e-12)
         return e_direct / np.pi + emitted, indirect, hmean
 
-    def _gather(self, p, n, ng, count, light_samples, rng, split=False):
+    def _gather(self, p, n, ng, count, light_samples, rng):
+        """(gathered reflected radiance, MIS-weighted emission seen, mean 1/distance)."""
         m = len(p)
         if count <= 0 or m == 0:
-            z = np.zeros((m, 3))
-            return (z, z.copy(), np.zeros(m)) if split else z
-        uv = stratified_2d(count, rng, m)  # (m, count, 2)
-        local = cosine_hemisphere(uv)
+            return np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        # stratified cosine patterns, a few per call, each sample one at a random rotation
+        npat = min(m, GATHER_PATTERNS)
+        local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
+        loc = np.take(local, rng.permutation(m) % npat, axis=0)  # (m, count, 3)
         t, s = orthonormal_frames(n)
         phi = rng.random(m) * 2 * np.pi
         c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
         t, s = c * t + si * s, -si * t + c * s
         frame = np.stack([t, s, n], axis=1).astype(np.float32)  # (m, 3, 3) rows t, s, n
-        local = local.astype(np.float32)
-        d = np.einsum("mkc,mcj->mkj", local, frame).reshape(-1, 3)
-        o = np.repeat((p + ng * self.eps).astype(np.float32), count, axis=0)
-        value = np.zeros((m * count, 3))
-        emitted = np.zeros((m * count, 3))
-        inv_t = np.zeros(m * count)
+        d = np.matmul(loc, frame).reshape(-1, 3)
+        start = (p + ng * self.eps).astype(np.float32)
+        total = m * count
         if np.abs(n - ng).max() < 1e-6:  # flat shading: every direction is above
-            idx = np.arange(m * count)
-            hits = self.engine.intersect(o, d)
+            cast = None
+            hits = self.engine.intersect(np.repeat(start, count, axis=0), d)
+            prim, dist, u, v = hits.prim, hits.t, hits.u, hits.v
         else:  # a direction may dip below the true surface when the shading normal tilts
-            proj = np.einsum("mcj,mj->mc", frame, ng.astype(np.float32))
-            idx = np.flatnonzero(np.einsum("mkc,mc->mk", local, proj) > 0)
-            hits = self.engine.intersect(o[idx], d[idx])
-        j = hits.prim
-        miss = j < 0
-        value[idx[miss]] = self.sky
-        hi = np.nonzero(~miss)[0]
-        jj = j[hi]
-        dd = d[idx[hi]]
-        cosh = np.einsum("ij,ij->i", dd, self.mesh.normal[jj])
-        side = (cosh > 0).astype(np.int64)
-        good = (side == 0) | self.two_sided[jj]
-        hi, jj, side, cosh = hi[good], jj[good], side[good], cosh[good]
-        u, v = hits.u[hi], hits.v[hi]
-        tri = self.mesh.tris[jj]
-        w0 = (1.0 - u - v)[:, None]
-        val = (
-            w0 * self.vr[tri[:, 0], side]
-            + u[:, None] * self.vr[tri[:, 1], side]
-            + v[:, None] * self.vr[tri[:, 2], side]
-        )
+            proj = np.matmul(frame, ng.astype(np.float32)[:, :, None])  # (m, 3, 1)
+            cast = np.flatnonzero(np.matmul(loc, proj).reshape(-1) > 0)
+            hits = self.engine.intersect(np.take(start, cast // count, axis=0), d[cast])
+            prim = np.full(total, -1, np.int64)
+            dist = np.full(total, np.inf, np.float32)
+            u = np.zeros(total, np.float32)
+            v = np.zeros(total, np.float32)
+            prim[cast], dist[cast], u[cast], v[cast] = hits.prim, hits.t, hits.u, hits.v
+        miss = prim < 0
+        j = np.where(miss, 0, prim)
+        cosh = np.einsum("ij,ij->i", d, np.take(self.normal, j, axis=0))
+        row = np.take(self.row_of, 2 * j + (cosh > 0))
+        row[miss] = self.sky_row
+        if cast is not None:
+            below = np.ones(total, bool)
+            below[cast] = False
+            row[below] = self.zero_row
+        bary = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float32)
+        bary[miss] = (1.0, 0.0, 0.0)
+        value = np.einsum("ik,ikc->ic", bary, np.take(self.table, row, axis=0))
         if self.vi is not None:
             # A hit closer than a few element sizes sees the element's interpolation error
             # magnified (contact shadows, corners): take its direct light exactly there.
             # Only where the element's vertices disagree (a shadow edge crosses it) is
             # interpolation wrong enough to pay for shadow rays.
-            short = np.nonzero((hits.t[hi] < SHORT_HIT * self.size[jj]) & self.sharp[jj])[0]
+            short = np.flatnonzero(dist < np.take(self.short_row, row))
             if len(short):
-                js, ss = jj[short], side[short]
-                x = o[idx[hi[short]]] + dd[short] * hits.t[hi[short], None]
+                js, ss = j[short], row[short] % 2
+                ds, ts = d[short].astype(float), dist[short].astype(float)
+                x = start[short // count] + ds * ts[:, None]
                 nh = self.mesh.normal[js] * (1.0 - 2.0 * ss)[:, None]
                 e = self.direct.irradiance(x, nh, nh, SHORT_HIT_SAMPLES, rng)
-                ts = tri[short]
+                tri = self.mesh.tris[js]
                 us, vs = u[short, None], v[short, None]
                 ind = (
-                    (1.0 - us - vs) * self.vi[ts[:, 0], ss]
-                    + us * self.vi[ts[:, 1], ss]
-                    + vs * self.vi[ts[:, 2], ss]
+                    (1.0 - us - vs) * self.vi[tri[:, 0], ss]
+                    + us * self.vi[tri[:, 1], ss]
+                    + vs * self.vi[tri[:, 2], ss]
                 )
-                val[short] = self.rho[js] * e / np.pi + ind
-        front_emit = (side == 0) & self.emits[jj]
-        if front_emit.any():
-            k = np.nonzero(front_emit)[0]
-            rr = idx[hi[k]]
-            cos_r = np.einsum("ij,ij->i", d[rr], n[rr // count])
+                value[short] = self.rho[js] * e / np.pi + ind
+        emitted = np.zeros((m, 3))
+        k = np.flatnonzero(np.take(self.emits_row, row))
+        if len(k):
+            jk = j[k]
+            cos_r = np.einsum("ij,ij->i", d[k], n[k // count]).astype(float)
             wgt = self.direct.mis_weight_for_gather(
-                jj[k], hits.t[hi[k]], cos_r, -cosh[k], light_samples, count
+                jk, dist[k].astype(float), cos_r, -cosh[k].astype(float), light_samples, count
             )
-            emitted[idx[hi[k]]] = self.emission[jj[k]] * wgt[:, None]
-        value[idx[hi]] = val
-        inv_t[idx[hi]] = 1.0 / np.maximum(hits.t[hi], 1e-12)
-        if split:
-            return (
-                value.reshape(m, count, 3).mean(axis=1),
-                emitted.reshape(m, count, 3).mean(axis=1),
-                inv_t.reshape(m, count).mean(axis=1),
-            )
-        return (value + emitted).reshape(m, count, 3).mean(axis=1)
+            contrib = self.emission[jk] * wgt[:, None]
+            for ch in range(3):
+                emitted[:, ch] = np.bincount(k // count, contrib[:, ch], minlength=m)
+            emitted /= count
+        ones = np.full((1, count), 1.0 / count, np.float32)
+        mean = np.matmul(ones, value.reshape(m, count, 3))[:, 0].astype(float)
+        if self.sky.any():
+            mean += miss.reshape(m, count).mean(axis=1)[:, None] * self.sky
+        inv_t = np.reciprocal(np.maximum(dist, 1e-12)).reshape(m, count).mean(axis=1)
+        return mean, emitted, inv_t.astype(float)
 
 
 def smooth_indirect(

@@ -1,0 +1,34 @@
+"""Array helpers the core uses in its bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(a, axis=0, return_index=True, return_inverse=True)`` for integer rows.
+
+    Rows are packed into one int64 key (or ranked by a lexsort when their ranges are too
+    wide to pack), so the sort is a fast 1-D one instead of numpy's row-wise compare,
+    which dominated the meshing of large scenes. Same order and first indices."""
+    a = np.asarray(a)
+    if a.ndim == 1:
+        a = a[:, None]
+    a = a.astype(np.int64, copy=False)
+    if len(a) == 0:
+        return a.copy(), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    lo = a.min(axis=0)
+    span = a.max(axis=0) - lo + 1
+    if float(np.prod(span.astype(float))) < 2.0**62:
+        key = np.zeros(len(a), np.int64)
+        for c in range(a.shape[1]):  # row-major packing keeps lexicographic order
+            key = key * span[c] + (a[:, c] - lo[c])
+    else:
+        order = np.lexsort(a.T[::-1])
+        s = a[order]
+        new = np.ones(len(a), bool)
+        new[1:] = (s[1:] != s[:-1]).any(axis=1)
+        key = np.empty(len(a), np.int64)
+        key[order] = np.cumsum(new) - 1
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    return a[first], first, inv.reshape(-1)
