@@ -29,6 +29,8 @@ from .vertex import (
     Samples,
     corner_samples,
     element_vertex_samples,
+    fill_hidden,
+    hidden_vertices,
     match_vertices,
     smooth_indirect,
     vertex_average,
@@ -323,17 +325,14 @@ class BakeJob:
             )
             smp = element_vertex_samples(mesh, rho, emit)
             lum = np.zeros(len(smp))
-            for s in range(0, len(smp), 4096):
-                sl = slice(s, s + 4096)
+
+            def work(sl: slice, rng: np.random.Generator) -> None:
                 e = direct.irradiance(
-                    smp.position[sl],
-                    smp.normal[sl],
-                    smp.geo_normal[sl],
-                    REFINE_LIGHT_SAMPLES,
-                    self.rng,
+                    smp.position[sl], smp.normal[sl], smp.geo_normal[sl], REFINE_LIGHT_SAMPLES, rng
                 )
                 lum[sl] = luminance(smp.reflectance[sl] * e / np.pi)
-                yield
+
+            yield from self._in_chunks(len(smp), 4096, work)
         finally:
             engine.close()
         v = lum[mesh.tris]
@@ -394,28 +393,30 @@ class BakeJob:
             self.scene.sky,
             EPS,
         )
-        zero = np.zeros((nv, 3))
-        chunk = 2048
-        for s in range(0, nv, chunk):
-            idx = np.arange(s, min(s + chunk, nv))
+        rows = np.full((nv, 2, ELEMENT_GATHER_RAYS), gather.zero_row, np.int32)
+
+        def work(sl: slice, rng: np.random.Generator) -> None:
+            idx = np.arange(nv)[sl]
             for side in (0, 1):
                 if side == 1:
                     idx = idx[two[idx]]
                     if not len(idx):
                         continue
                 sign = 1.0 - 2.0 * side
-                vdirect[idx, side] = gather.radiance(
+                direct, indirect, _, hit = gather.parts(
                     smp.position[idx],
                     smp.normal[idx] * sign,
                     smp.geo_normal[idx] * sign,
-                    smp.reflectance[idx],
-                    zero[idx],
                     ELEMENT_GATHER_RAYS,
                     ELEMENT_LIGHT_SAMPLES,
-                    self.rng,
+                    rng,
                 )
-            yield
+                vdirect[idx, side] = smp.reflectance[idx] * (direct + indirect)
+                rows[idx, side] = hit
+
+        yield from self._in_chunks(nv, 1024, work)
         self.vertex_direct = vdirect
+        self._vertex_rows = rows  # what each vertex's gather rays hit, for hidden_vertices
         self.element_direct = vdirect[mesh.tris].mean(axis=1)
         sh.add_reflected(self.element_direct)
 
@@ -423,8 +424,27 @@ class BakeJob:
         st = self.settings
         mesh, sh = self.mesh, self.shooter
         # exact direct light at vertices, smoothed element solution for the bounces after it
-        vi = vertex_average(mesh, sh.L - self.element_direct)
-        vr = self.vertex_direct + vi
+        # hidden vertices (under or inside other geometry) are left out of the averages
+        # and filled from their visible neighbours, so no contact darkens what is seen
+        indirect_e = sh.L - self.element_direct
+        back = np.zeros(2 * len(mesh) + 2, bool)  # hit-table rows that are a back face
+        back[1 : 2 * len(mesh) : 2] = True
+        back[2 * len(mesh) + 1] = True  # the back of a one-sided element
+        vi = np.zeros_like(self.vertex_direct)
+        vd = np.zeros_like(self.vertex_direct)
+        count = 0
+        contact = np.zeros((len(mesh), 2), bool)
+        for side in (0, 1):
+            hid = hidden_vertices(self._vertex_rows[:, side], back, self.vertex_direct[:, side])
+            under = hid[mesh.tris]
+            contact[:, side] = under.any(axis=1) & ~under.all(axis=1)
+            keep = 1.0 - under.all(axis=1)  # elements wholly hidden drop out
+            vi[:, side] = fill_hidden(mesh, vertex_average(mesh, indirect_e[:, side], keep), hid)
+            vd[:, side] = fill_hidden(mesh, self.vertex_direct[:, side], hid)
+            count += int(hid.sum())
+        self.stats["hidden_vertices"] = count
+        self.stats["contact_elements"] = int(contact.any(axis=1).sum())
+        vr = vd + vi
         gatherer = Gatherer(
             mesh,
             self.engine,
@@ -436,6 +456,7 @@ class BakeJob:
             EPS,
             vertex_indirect=vi,
             reflectance=self.rho_e,
+            contact=contact,
         )
         smp = self.samples
         t_g = time.perf_counter()
@@ -484,32 +505,41 @@ class BakeJob:
         st = self.settings
         n = len(smp)
         direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-        chunk = 512
-        starts = list(range(0, n, chunk))
-        # one generator per chunk, drawn in order: the same seed gives the same bake
-        # however the worker threads interleave
-        seeds = self.rng.integers(0, 2**63, size=len(starts))
 
-        def work(k: int) -> None:
-            sl = slice(starts[k], starts[k] + chunk)
-            direct[sl], indirect[sl], hmean[sl] = gatherer.parts(
+        def work(sl: slice, rng: np.random.Generator) -> None:
+            direct[sl], indirect[sl], hmean[sl], _ = gatherer.parts(
                 smp.position[sl],
                 smp.normal[sl],
                 smp.geo_normal[sl],
                 st.gather_rays,
                 st.light_samples,
-                np.random.default_rng(seeds[k]),
+                rng,
             )
 
-        # Two chunks in flight: numpy work on one overlaps Embree's on the other (both
-        # release the GIL), which keeps both cores busy.
-        workers = 1 if st.threads == 1 else GATHER_WORKERS
+        yield from self._in_chunks(n, 512, work, start, span)
+        return direct, indirect, hmean
+
+    def _in_chunks(self, n: int, chunk: int, work, start: float | None = None, span: float = 0):
+        """Run ``work(slice, rng)`` over ``n`` items in chunks, two chunks at a time on
+        worker threads (a generator: yields after each pair).
+
+        Numpy on one chunk overlaps Embree on the other (both release the GIL), which
+        keeps both cores busy. One generator per chunk, drawn in order: the same seed
+        gives the same bake however the threads interleave."""
+        starts = list(range(0, n, chunk))
+        seeds = self.rng.integers(0, 2**63, size=len(starts))
+        workers = 1 if self.settings.threads == 1 else GATHER_WORKERS
+
+        def run(k: int) -> None:
+            work(slice(starts[k], starts[k] + chunk), np.random.default_rng(seeds[k]))
+
         with ThreadPoolExecutor(workers) as pool:
             for k0 in range(0, len(starts), workers):
-                list(pool.map(work, range(k0, min(k0 + workers, len(starts)))))
-                self.fraction = start + span * min(1.0, (k0 + workers) * chunk / max(n, 1))
+                list(pool.map(run, range(k0, min(k0 + workers, len(starts)))))
+                if start is not None:
+                    done = min(1.0, (k0 + workers) * chunk / max(n, 1))
+                    self.fraction = start + span * done
                 yield
-        return direct, indirect, hmean
 
     def _sample_edges(self) -> np.ndarray:
         """Pairs of output samples joined by an edge of an input triangle."""

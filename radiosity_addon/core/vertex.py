@@ -27,6 +27,7 @@ NUDGE = 2e-4  # normalised units (scene diagonal = 1)
 CHUNK_SAMPLES = 1024
 SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 8
+CONTACT_GATHER = 16  # rays of the one-bounce gather at hits on contact elements
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
 GATHER_PATTERNS = 32  # stratified direction patterns drawn per gather call
 
@@ -132,11 +133,14 @@ def element_vertex_samples(mesh: ElementMesh, rho_e: np.ndarray, emit_e: np.ndar
     )
 
 
-def vertex_average(mesh: ElementMesh, values: np.ndarray) -> np.ndarray:
-    """Area-weighted mean of element values at element vertices (Gouraud display)."""
+def vertex_average(
+    mesh: ElementMesh, values: np.ndarray, weight: np.ndarray | None = None
+) -> np.ndarray:
+    """Area-weighted mean of element values at element vertices (Gouraud display);
+    ``weight`` (E,) scales each element's area (0 leaves it out)."""
     n = len(mesh.vertices)
     vid = mesh.tris.reshape(-1)
-    w = np.repeat(mesh.area, 3)
+    w = np.repeat(mesh.area if weight is None else mesh.area * weight, 3)
     flat = values.reshape(len(mesh), -1)
     out = np.stack(
         [np.bincount(vid, w * np.repeat(flat[:, c], 3), minlength=n) for c in range(flat.shape[1])],
@@ -144,6 +148,44 @@ def vertex_average(mesh: ElementMesh, values: np.ndarray) -> np.ndarray:
     )
     wsum = np.bincount(vid, w, minlength=n)
     return (out / np.maximum(wsum, 1e-30)[:, None]).reshape((n,) + values.shape[1:])
+
+
+def fill_hidden(mesh: ElementMesh, values: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """Values at hidden vertices that share an edge with visible ones replaced by the
+    mean of those visible neighbours.
+
+    Nothing sees a hidden vertex, but the elements it shares with visible surface
+    interpolate it: a 0 there darkens the visible strip beside a contact (the floor next
+    to a box standing on it), the contact-shadow leak of Gouraud radiosity. One ring is
+    all that interpolation reaches (like dilating a light map's texels one step past its
+    chart borders); deeper hidden vertices keep their values."""
+    n = len(mesh.vertices)
+    known = ~hidden
+    if known.all() or not known.any():
+        return values
+    t = mesh.tris
+    a = np.concatenate([t[:, 0], t[:, 1], t[:, 2], t[:, 1], t[:, 2], t[:, 0]])
+    b = np.concatenate([t[:, 1], t[:, 2], t[:, 0], t[:, 0], t[:, 1], t[:, 2]])
+    src = known[b] & ~known[a]  # edges from a visible vertex into a hidden one
+    out = values.copy()
+    flat = out.reshape(n, -1)
+    cnt = np.bincount(a[src], minlength=n)
+    new = cnt > 0
+    acc = np.stack(
+        [np.bincount(a[src], flat[b[src], c], minlength=n) for c in range(flat.shape[1])], 1
+    )
+    flat[new] = acc[new] / cnt[new, None]
+    return out
+
+
+def hidden_vertices(rows: np.ndarray, back_rows: np.ndarray, direct: np.ndarray) -> np.ndarray:
+    """(N,) vertices with no direct light whose gather rays (``rows``: (N, k) hit-table
+    rows) all met the back of a surface: under a box standing on the floor, inside a
+    closed object. Two-sided or not, an oriented solid is seen from inside only by its
+    back faces; a point that sees any front face or the sky is visible."""
+    if rows.shape[1] == 0:
+        return np.zeros(len(rows), bool)
+    return (direct.max(axis=1) <= 0) & np.take(back_rows, rows).all(axis=1)
 
 
 def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -178,6 +220,7 @@ class Gatherer:
         eps: float,
         vertex_indirect: np.ndarray | None = None,  # (N, 2, 3) part of it not direct
         reflectance: np.ndarray | None = None,  # (E, 3), with vertex_indirect
+        contact: np.ndarray | None = None,  # (E, 2) elements partly under other geometry
     ) -> None:
         self.mesh = mesh
         self.engine = engine
@@ -195,7 +238,7 @@ class Gatherer:
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
         self.sky = np.asarray(sky, float)
         # back faces of one-sided elements gather nothing
-        rows = np.arange(2 * e + 2)
+        rows = np.arange(2 * e + 2, dtype=np.int32)
         rows[1 : 2 * e : 2][~np.asarray(two_sided, bool)] = self.zero_row
         self.row_of = rows
         self.normal = mesh.normal.astype(np.float32)
@@ -211,6 +254,11 @@ class Gatherer:
             thr = np.where(sharp, SHORT_HIT * mesh.size[:, None], 0.0).reshape(-1)
             self.short_row[: 2 * e] = thr
             self.short_row[self.zero_row] = 0.0
+        # hits on elements that run under other geometry are evaluated where they land
+        self.contact_row = np.zeros(2 * e + 2, bool)
+        if contact is not None:
+            self.contact_row[: 2 * e] = contact.reshape(-1)
+            self.contact_row[self.zero_row] = False
 
     def radiance(
         self, p, n, ng, rho, emission, gather: int, light_samples: int, rng: np.random.Generator
@@ -218,22 +266,29 @@ class Gatherer:
         """Outgoing radiance at points: emission + ρ (direct / π + gathered)."""
         if len(p) == 0:
             return np.zeros((0, 3))
-        direct, indirect, _ = self.parts(p, n, ng, gather, light_samples, rng)
+        direct, indirect, _, _ = self.parts(p, n, ng, gather, light_samples, rng)
         return emission + rho * (direct + indirect)
 
-    def parts(self, p, n, ng, gather: int, light_samples: int, rng: np.random.Generator):
+    def parts(
+        self, p, n, ng, gather: int, light_samples: int, rng: np.random.Generator, nested=False
+    ):
         """(direct E/π incl. emitters seen by the gather, gathered indirect radiance,
-        harmonic mean distance of the gather hits) at points."""
+        harmonic mean distance of the gather hits, (m, gather) what each gather ray hit as
+        a row of the hit table: 2·element + side, ``sky_row`` or ``zero_row``) at points."""
         e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=gather)
-        indirect, emitted, inv_d = self._gather(p, n, ng, gather, light_samples, rng)
+        indirect, emitted, inv_d, out = self._gather(
+            p, n, ng, gather, light_samples, rng, nested
+        )
         hmean = 1.0 / np.maximum(inv_d, 1e-12)
-        return e_direct / np.pi + emitted, indirect, hmean
+        return e_direct / np.pi + emitted, indirect, hmean, out
 
-    def _gather(self, p, n, ng, count, light_samples, rng):
-        """(gathered reflected radiance, MIS-weighted emission seen, mean 1/distance)."""
+    def _gather(self, p, n, ng, count, light_samples, rng, nested=False):
+        """(gathered reflected radiance, MIS-weighted emission seen, mean 1/distance,
+        hit rows). ``nested``: a gather from a hit point (no further refinement)."""
         m = len(p)
         if count <= 0 or m == 0:
-            return np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+            z = np.zeros((m, 3))
+            return z, z.copy(), np.zeros(m), np.zeros((m, 0), np.int64)
         # stratified cosine patterns, a few per call, each sample one at a random rotation
         npat = min(m, GATHER_PATTERNS)
         local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
@@ -271,12 +326,30 @@ class Gatherer:
         bary = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float32)
         bary[miss] = (1.0, 0.0, 0.0)
         value = np.einsum("ik,ikc->ic", bary, np.take(self.table, row, axis=0))
-        if self.vi is not None:
+        on_contact = np.zeros(0, np.int64)
+        if not nested and self.rho is not None:
+            # An element that runs under other geometry (the floor under a box) cannot be
+            # interpolated across the contact: no vertex sits where its visible part
+            # ends. Where a gather ray lands on one, the radiance is evaluated at the hit
+            # point itself: exact direct light and a small one-bounce gather.
+            on_contact = np.flatnonzero(np.take(self.contact_row, row))
+            if len(on_contact):
+                jc, sc = j[on_contact], row[on_contact] % 2
+                dc, tc = d[on_contact].astype(float), dist[on_contact].astype(float)
+                x = start[on_contact // count] + dc * tc[:, None]
+                nh = self.mesh.normal[jc] * (1.0 - 2.0 * sc)[:, None]
+                ed, ei, _, _ = self.parts(
+                    x, nh, nh, CONTACT_GATHER, SHORT_HIT_SAMPLES, rng, nested=True
+                )
+                value[on_contact] = self.rho[jc] * (ed + ei)
+        if self.vi is not None and not nested:
             # A hit closer than a few element sizes sees the element's interpolation error
             # magnified (contact shadows, corners): take its direct light exactly there.
             # Only where the element's vertices disagree (a shadow edge crosses it) is
             # interpolation wrong enough to pay for shadow rays.
-            short = np.flatnonzero(dist < np.take(self.short_row, row))
+            near = dist < np.take(self.short_row, row)
+            near[on_contact] = False
+            short = np.flatnonzero(near)
             if len(short):
                 js, ss = j[short], row[short] % 2
                 ds, ts = d[short].astype(float), dist[short].astype(float)
@@ -308,7 +381,7 @@ class Gatherer:
         if self.sky.any():
             mean += miss.reshape(m, count).mean(axis=1)[:, None] * self.sky
         inv_t = np.reciprocal(np.maximum(dist, 1e-12)).reshape(m, count).mean(axis=1)
-        return mean, emitted, inv_t.astype(float)
+        return mean, emitted, inv_t.astype(float), row.reshape(m, count)
 
 
 def smooth_indirect(

@@ -1,0 +1,136 @@
+"""A box standing on a floor under a uniform sky: the floor under the box is hidden and
+must not darken what is seen.
+
+The floor is one grid running under the box, so its elements straddle the footprint and
+their vertices under the box are hidden (the usual way scenes are built). The box's
+bottom vertex rows look straight at the floor beside the box; their radiance is checked
+against a brute-force path tracer (tests/pathtrace.py), which knows nothing of elements."""
+
+import numpy as np
+from pathtrace import outgoing_radiance
+
+from radiosity_addon.core import vertex as core_vertex
+from radiosity_addon.core.job import bake
+from radiosity_addon.core.scene import SceneInput
+from radiosity_addon.core.settings import BakeSettings
+
+LO, HI = 0.13, 1.13  # box footprint, not on the floor grid lines
+FLOOR = 2.0
+
+
+def rect(x0, x1, y0, y1, nx, ny, z=0.0):
+    xs, ys = np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1)
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    v = np.stack([x, y, np.full_like(x, z)], -1).reshape(-1, 3)
+    i = np.arange(len(v)).reshape(nx + 1, ny + 1)
+    a, b, c, d = i[:-1, :-1], i[1:, :-1], i[1:, 1:], i[:-1, 1:]
+    t = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
+    return v, t  # faces +z
+
+
+def box_sides(n=4):
+    """Four walls and a top, outward, each n×n."""
+    parts = []
+    s = np.linspace(0, 1, n + 1)
+    for axis, pos, sign in ((0, LO, -1), (0, HI, 1), (1, LO, -1), (1, HI, 1)):
+        u, w = np.meshgrid(LO + (HI - LO) * s, s, indexing="ij")
+        p = np.zeros(u.shape + (3,))
+        p[..., axis], p[..., 1 - axis], p[..., 2] = pos, u, w
+        v = p.reshape(-1, 3)
+        i = np.arange(len(v)).reshape(n + 1, n + 1)
+        a, b, c, d = i[:-1, :-1], i[1:, :-1], i[1:, 1:], i[:-1, 1:]
+        t = np.concatenate(
+            [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+        )
+        nrm = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        want = np.zeros(3)
+        want[axis] = sign
+        if (nrm @ want).mean() < 0:
+            t = t[:, ::-1]
+        parts.append((v, t))
+    parts.append(rect(LO, HI, LO, HI, n, n, z=1.0))
+    return parts
+
+
+def scene(floor_parts: list) -> tuple[SceneInput, int]:
+    parts = box_sides() + floor_parts
+    verts, tris, off = [], [], 0
+    for v, t in parts:
+        verts.append(v)
+        tris.append(t + off)
+        off += len(v)
+    n_box = sum(len(v) for v, _ in box_sides())
+    tris = np.concatenate(tris)
+    sc = SceneInput(
+        np.concatenate(verts),
+        tris,
+        np.zeros(len(tris), np.int64),
+        np.array([[0.5, 0.5, 0.5]]),
+        np.zeros((1, 3)),
+        # Blender's meshes are two-sided: the box is seen from inside by its back faces
+        tri_flags=np.full(
+            len(tris), SceneInput.OCCLUDER | SceneInput.REFLECTS | SceneInput.TWO_SIDED, np.uint8
+        ),
+        sky=np.array([1.0, 1.0, 1.0]),
+    )
+    return sc, n_box
+
+
+def floor_grid():  # 0.25 m cells, under the box too
+    return [rect(-FLOOR, FLOOR, -FLOOR, FLOOR, 16, 16)]
+
+
+def bottom_row(sc, n_box):
+    """Box vertices on the floor, not on the box's vertical edges, and their normals."""
+    v = sc.vertices[:n_box]
+    on = np.abs(v[:, 2]) < 1e-9
+    nrm = np.zeros_like(v)
+    for axis, pos, sign in ((0, LO, -1), (0, HI, 1), (1, LO, -1), (1, HI, 1)):
+        nrm[np.isclose(v[:, axis], pos), axis] = sign
+    flat = on & (np.abs(nrm).sum(axis=1) == 1)
+    return np.flatnonzero(flat), nrm[flat]
+
+
+def radiance_at(sc, res, idx):
+    c = res.corner_radiance.reshape(-1, 3)
+    vid = sc.triangles.reshape(-1)
+    return np.stack([c[vid == i].mean(axis=0) for i in idx])
+
+
+SETTINGS = BakeSettings(max_element_size=0.25, light_samples=64, gather_rays=1024, seed=3)
+
+
+def errors():
+    """(mean relative difference, rms relative difference) of the bottom rows."""
+    sc, n_box = scene(floor_grid())
+    idx, nrm = bottom_row(sc, n_box)
+    ours = radiance_at(sc, bake(sc, SETTINGS), idx)[:, 0]
+    # the output samples sit NUDGE (normalised) up their faces: the same points here
+    diag = float(np.linalg.norm(np.ptp(sc.vertices, axis=0)))
+    pts = sc.vertices[idx] + np.array([0.0, 0.0, core_vertex.NUDGE * diag])
+    ref = outgoing_radiance(sc, pts, nrm, paths=50_000, seed=1)[:, 0]
+    return ours.mean() / ref.mean() - 1.0, float(np.sqrt(np.mean((ours / ref - 1.0) ** 2)))
+
+
+def test_contact_rows_match_a_path_tracer():
+    mean, rms = errors()
+    # measured: -0.9 % mean, 1.5 % rms (path tracer noise ≈ 0.5 % per vertex)
+    assert abs(mean) < 0.03
+    assert rms < 0.04
+
+
+def test_without_the_contact_handling_the_rows_are_too_dark(monkeypatch):
+    # the guard: hidden vertices left at 0 and no evaluation at contact hits
+    import radiosity_addon.core.job as job_module
+
+    original = core_vertex.Gatherer.__init__
+
+    def no_contact(self, *args, contact=None, **kwargs):
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(core_vertex.Gatherer, "__init__", no_contact)
+    monkeypatch.setattr(job_module, "fill_hidden", lambda mesh, values, hidden: values)
+    mean, _ = errors()
+    assert mean < -0.10  # measured: -19 %
