@@ -44,7 +44,7 @@ VARIANTS = {  # each baked with seeds 0 and 1
     "hemicube 256": {"hemicube_resolution": 256},
     "max_element_size 0.024 m": {"max_element_size": 0.024},
     "no refinement": {"refinement_passes": 0},
-    "high": {"hemicube_resolution": 128, "gather_rays": 1024, "light_samples": 256},
+    "high": {"hemicube_resolution": 128, "gather_rays": 1024, "light_samples": 1024},
     "high + light 1024 + gather 4096": {"hemicube_resolution": 128, "gather_rays": 4096,
                                         "light_samples": 1024},
     # diagnostic, not a setting: output samples nudged 10x further into their faces

@@ -49,7 +49,7 @@ def test_parallel_unit_squares(seed):
     a = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]  # faces +z
     b = [(0, 0, 1), (0, 1, 1), (1, 1, 1), (1, 0, 1)]  # faces -z
     mesh, owner = quads_mesh([a, b])
-    f = patch_ff(mesh, owner, 0, cubes=4, seed=seed)
+    f = patch_ff(mesh, owner, 0, cubes=16, seed=seed)
     assert f[1] == pytest.approx(0.19982, rel=0.01)
 
 
@@ -57,7 +57,7 @@ def test_perpendicular_squares_sharing_an_edge():
     a = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]  # z = 0, faces +z
     b = [(0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1)]  # x = 0, faces +x
     mesh, owner = quads_mesh([a, b])
-    f = patch_ff(mesh, owner, 0, cubes=4)
+    f = patch_ff(mesh, owner, 0, cubes=16)
     assert f[1] == pytest.approx(0.20004, rel=0.01)
 
 
@@ -68,7 +68,7 @@ def test_closed_box_rows_sum_to_one_and_reciprocity():
     groups = plane_groups(corners, face, np.zeros(len(corners), np.int64))
     mesh = build_elements(corners, groups, 10.0, 10.0)
     owner = face[mesh.source]
-    ffs = np.stack([patch_ff(mesh, owner, a, cubes=4, seed=a) for a in range(6)])
+    ffs = np.stack([patch_ff(mesh, owner, a, cubes=16, seed=a) for a in range(6)])
     assert np.allclose(ffs.sum(1), 1.0, atol=0.01)
     # unit cube: opposite faces 0.19982, adjacent 0.20004; all areas equal so F_ij = F_ji
     assert np.allclose(ffs, ffs.T, rtol=0.02, atol=0)

@@ -124,8 +124,10 @@ def test_jacobi_and_gauss_seidel_agree():
     f = form_factor_rows(
         m, make_engine(m.corners), np.arange(len(m)), 16, 1, np.random.default_rng(0)
     )
-    a = gather_solve(f, job.rho_e, job.emit_e, method="jacobi")
-    b = gather_solve(f, job.rho_e, job.emit_e, method="gauss-seidel")
+    # both run to full convergence (the default stop is relative to the brightest
+    # element, which leaves dim ones at ~1e-4 of their own value)
+    a = gather_solve(f, job.rho_e, job.emit_e, method="jacobi", iterations=2000, tol=1e-13)
+    b = gather_solve(f, job.rho_e, job.emit_e, method="gauss-seidel", iterations=2000, tol=1e-13)
     assert np.allclose(a, b, rtol=1e-5)
 
 

@@ -73,7 +73,7 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         name="Light Samples",
         description="Shadow rays per baked point towards each light and emissive surface. "
         "More gives smoother soft shadows",
-        default=_D.light_samples, min=1, soft_max=512, max=16384,
+        default=_D.light_samples, min=1, soft_max=2048, max=16384,
     )
     gather_rays: IntProperty(
         name="Gather Rays",

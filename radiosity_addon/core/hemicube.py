@@ -11,6 +11,8 @@ scene conserves energy to rounding.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -32,41 +34,58 @@ def pixel_samples(
     return d[0], f[0]
 
 
-def pixel_samples_batch(
-    resolution: int, cubes: int, rng: np.random.Generator | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """``cubes`` independently jittered and rotated hemi-cubes: (C, n, 3) and (C, n)."""
+@lru_cache(maxsize=16)
+def _layout(resolution: int) -> tuple[np.ndarray, ...]:
+    """Every pixel as (a, b) lower corner in face coordinates and the face's axes.
+
+    A pixel's direction is C0 + a·Ca + b·Cb: top (0,0,1) + a x̂ + b ŷ; the sides
+    (±1,·,·) / (·,±1,·) with b = z. Its length is √(1 + a² + b²) on every face, and its
+    delta form factor w·ΔA / (π (1 + a² + b²)²) with w = 1 on top and w = b = z on a side."""
     r = int(resolution)
     half = r // 2
     d = 2.0 / r
-    c = cubes
-    jt = rng.random((c, r, r, 2)) if rng is not None else np.full((c, r, r, 2), 0.5)
     ix, iy = np.meshgrid(np.arange(r), np.arange(r), indexing="ij")
-    x = -1.0 + (ix + jt[..., 0]) * d
-    y = -1.0 + (iy + jt[..., 1]) * d
-    top_dir = np.stack([x, y, np.ones_like(x)], axis=-1).reshape(c, -1, 3)
-    top_ff = (d * d / (np.pi * (x * x + y * y + 1.0) ** 2)).reshape(c, -1)
-    # one side face (x = 1), coordinates (a along y, z up); the others are rotations of it
-    js = rng.random((c, 4, r, half, 2)) if rng is not None else np.full((c, 4, r, half, 2), 0.5)
+    top = np.stack([-1.0 + ix * d, -1.0 + iy * d], -1).reshape(-1, 2)
     ia, iz = np.meshgrid(np.arange(r), np.arange(half), indexing="ij")
-    a = (-1.0 + (ia + js[..., 0]) * d).reshape(c, 4, -1)
-    z = ((iz + js[..., 1]) * d).reshape(c, 4, -1)
-    side_ff = (z * d * d / (np.pi * (a * a + z * z + 1.0) ** 2)).reshape(c, -1)
-    one = np.ones_like(a[:, 0])
-    sides = [
-        np.stack([one, a[:, 0], z[:, 0]], -1),
-        np.stack([-one, -a[:, 1], z[:, 1]], -1),
-        np.stack([-a[:, 2], one, z[:, 2]], -1),
-        np.stack([a[:, 3], -one, z[:, 3]], -1),
+    side = np.stack([-1.0 + ia * d, iz * d], -1).reshape(-1, 2)
+    corner = np.concatenate([top] + [side] * 4)
+    faces = [
+        ((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+        ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+        ((-1, 0, 0), (0, -1, 0), (0, 0, 1)),
+        ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+        ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
     ]
-    dirs = np.concatenate([top_dir, *sides], axis=1)
-    ff = np.concatenate([top_ff, side_ff], axis=1)
+    count = [len(top)] + [len(side)] * 4
+    c0, ca, cb = (np.repeat(np.array([f[k] for f in faces], float), count, 0) for k in range(3))
+    weighted = np.repeat([False, True, True, True, True], count)
+    f32 = np.float32
+    return corner.astype(f32), c0.astype(f32), ca.astype(f32), cb.astype(f32), weighted, d
+
+
+def pixel_samples_batch(
+    resolution: int, cubes: int, rng: np.random.Generator | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``cubes`` independently jittered and rotated hemi-cubes: (C, n, 3) unit directions
+    (float32) and (C, n) delta form factors that sum to 1 per cube."""
+    corner, c0, ca, cb, weighted, d = _layout(resolution)
+    n = len(corner)
+    f32 = np.float32
     if rng is not None:
-        phi = rng.random(c)[:, None] * 2.0 * np.pi
+        jit = rng.random((cubes, n, 2), dtype=f32)
+    else:
+        jit = np.full((cubes, n, 2), 0.5, f32)
+    ab = corner + jit * f32(d)  # (C, n, 2)
+    a, b = ab[..., 0], ab[..., 1]
+    q = 1.0 + a * a + b * b
+    ff = np.where(weighted, b, f32(1.0)) / (q * q)  # ΔA / π cancel in the normalisation
+    ff = ff / ff.sum(axis=1, keepdims=True)
+    dirs = (c0 + a[..., None] * ca + b[..., None] * cb) / np.sqrt(q)[..., None]
+    if rng is not None:  # a random turn about the normal per cube
+        phi = rng.random(cubes) * 2.0 * np.pi
         cs, sn = np.cos(phi), np.sin(phi)
-        x0 = dirs[..., 0] * cs - dirs[..., 1] * sn
-        y0 = dirs[..., 0] * sn + dirs[..., 1] * cs
-        dirs = np.stack([x0, y0, dirs[..., 2]], axis=-1)
-    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
-    ff /= ff.sum(axis=1, keepdims=True)
-    return dirs, ff
+        rot = np.zeros((cubes, 3, 3), f32)  # row-vector convention: dirs @ rot
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cs, sn, -sn, cs
+        rot[:, 2, 2] = 1.0
+        dirs = np.matmul(dirs, rot)
+    return dirs, ff.astype(np.float64)

@@ -21,7 +21,7 @@ class BakeSettings:
     convergence: float = 1e-3  # stop when unshot power < this × emitted power
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
-    light_samples: int = 256  # shadow rays per output point and emitter group
+    light_samples: int = 512  # shadow rays per output point and emitter group
     gather_rays: int = 512  # final-gather rays per output point (indirect light)
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees

@@ -53,6 +53,7 @@ class Shooter:
         np.add.at(pn, mesh.patch, mesh.normal * mesh.area[:, None])
         self.patch_normal = pn / np.maximum(np.linalg.norm(pn, axis=1, keepdims=True), 1e-30)
         self._normal32 = mesh.normal.astype(np.float32)
+        self._corners32 = mesh.corners.astype(np.float32)
         self.unshot = np.zeros((e, 2, 3))  # per element side; patches pick, elements shoot
         self._unshot_w = np.zeros((e, 2))  # its luminance power, kept up to date
         order = np.argsort(mesh.patch, kind="stable")
@@ -176,8 +177,8 @@ class Shooter:
         pick = np.searchsorted(cdf, target, side="right")
         pick = np.clip(pick, 0, len(elems) - 1)
         e = np.take(elems, pick)
-        uv = self.rng.random((2, len(e)))
-        pts = sample_triangles(np.take(self.mesh.corners, e, axis=0), uv[0], uv[1])
+        uv = self.rng.random((2, len(e)), dtype=np.float32)
+        pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
         per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
         energy = np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)
         normal = self.patch_normal[patch] * (1.0 - 2.0 * side)[:, None]
@@ -187,7 +188,7 @@ class Shooter:
         world = np.matmul(local.astype(np.float32), frame).reshape(-1, 3)
         self.unshot[elems, esides] = 0.0
         self._unshot_w[elems, esides] = 0.0
-        origin = (pts + np.repeat(cn, n, axis=0) * self.eps).astype(np.float32)
+        origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
         return origin, world, energy
 
     def _deliver(self, hits, dirs: np.ndarray, energy: np.ndarray) -> None:
