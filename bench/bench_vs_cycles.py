@@ -64,13 +64,18 @@ SCENES = {
     # name: how to get it (the .blend in sample_blends/ or build_samples.build with cuts)
     "small": {"cuts": 16, "blend": "sample_blends/cornell_box.blend"},
     "dense": {"cuts": 64, "blend": None},
+    # the larger scene: sun and sky through a window, ≈ 24k vertices, > 100k elements
+    "room": {"cuts": 64, "blend": None, "builder": "window_room"},
     "tiny": {"cuts": 4, "blend": None},  # --quick (smoke test)
 }
-CYCLES_SAMPLES = {"small": (16, 64, 256, 1024), "dense": (16, 64, 256), "tiny": (4, 16)}
+TITLES = {"room": "window room (sun and sky through a window, furniture)"}
+CYCLES_SAMPLES = {"small": (16, 64, 256, 1024), "dense": (16, 64, 256), "room": (16, 64, 256),
+                  "tiny": (4, 16)}
 CURVE_SEED = 0
 # samples per run and seeds of the runs whose mean is the reference
-REFERENCE = {"small": (1024, (1, 2)), "dense": (256, (1, 2, 3, 4)), "tiny": (64, (1, 2))}
-REPEATS = {"small": 3, "dense": 3, "tiny": 1}
+REFERENCE = {"small": (1024, (1, 2)), "dense": (256, (1, 2, 3, 4)), "room": (256, (1, 2)),
+             "tiny": (64, (1, 2))}
+REPEATS = {"small": 3, "dense": 3, "room": 3, "tiny": 1}
 QUICK_PRESETS = {"default": {"gather_rays": 32, "light_samples": 16, "hemicube_resolution": 16,
                              "max_element_size": 0.08, "refinement_passes": 0}}
 EMBREE_RAYS = 1 << 21
@@ -192,6 +197,8 @@ def _scene_hash(sc) -> str:
     h = hashlib.sha1()
     for a in (sc.vertices, sc.triangles, sc.tri_material, sc.reflectance, sc.emission):
         h.update(np.ascontiguousarray(np.asarray(a, np.float64)).tobytes())
+    for light in sc.lights:  # only sun lamps are carried (see save_scene)
+        h.update(repr(light).encode())
     return h.hexdigest()[:10]
 
 
@@ -209,7 +216,7 @@ def load_scene(name: str):
         import build_samples
 
         bpy.ops.wm.read_factory_settings(use_empty=True)
-        build_samples.build("cornell_box", cuts=spec["cuts"])
+        build_samples.build(spec.get("builder", "cornell_box"), cuts=spec["cuts"])
     dg = bpy.context.evaluated_depsgraph_get()
     objs = [o for o in bpy.context.scene.objects if o.type == "MESH"]
     ex = extract_scene(dg, objs)
@@ -267,11 +274,24 @@ def save_scene(sc, path: Path) -> None:
         sky=np.asarray(sc.sky, float),
         corner_normals=(np.zeros(0) if sc.corner_normals is None
                         else np.asarray(sc.corner_normals, float)),
+        **_suns_to_arrays(sc.lights),
     )
 
 
+def _suns_to_arrays(lights) -> dict:
+    from radiosity_addon.core.scene import SunLight
+
+    if any(not isinstance(light, SunLight) for light in lights):
+        raise NotImplementedError("the bench carries sun lamps only")
+    return {
+        "sun_direction": np.array([light.direction for light in lights], float).reshape(-1, 3),
+        "sun_irradiance": np.array([light.irradiance for light in lights], float).reshape(-1, 3),
+        "sun_angle": np.array([light.angle for light in lights], float),
+    }
+
+
 def read_scene(path: Path):
-    from radiosity_addon.core.scene import SceneInput
+    from radiosity_addon.core.scene import SceneInput, SunLight
 
     d = np.load(path)
     flags = d["tri_flags"] if len(d["tri_flags"]) else None
@@ -286,6 +306,9 @@ def read_scene(path: Path):
         tri_flags=flags,
         sky=d["sky"],
         corner_normals=d["corner_normals"] if d["corner_normals"].size else None,
+        lights=[SunLight(np.asarray(a), np.asarray(b), float(c))
+                for a, b, c in zip(d["sun_direction"], d["sun_irradiance"], d["sun_angle"],
+                                   strict=True)] if "sun_direction" in d else [],
     )
 
 
@@ -613,7 +636,8 @@ def table(results: dict) -> str:
     for name, r in results.get("scenes", {}).items():
         ref = r["reference"]
         lines.append(
-            f"### {name}: Cornell box, cuts {r['cuts']}, {r['vertices']:,} vertices "
+            f"### {name}: {TITLES.get(name, 'Cornell box')}, cuts {r['cuts']}, "
+            f"{r['vertices']:,} vertices "
             f"({r['compared_vertices']:,} compared), Blender {r['blender']}")
         lines.append("")
         lines.append(

@@ -1,8 +1,8 @@
 """Cycles vertex bake of a core SceneInput: the reference Radiosity Bake is held against.
 
-Builds one mesh per material from the core arrays, bakes Combined into a POINT float
-color attribute (glossy off, 32 diffuse bounces, black world unless the scene has sky,
-adaptive sampling and denoising off) and returns linear radiance per input vertex.
+Builds one mesh per material from the core arrays (and its sun lamps), bakes Combined into
+a POINT float color attribute (glossy off, 32 diffuse bounces, black world unless the scene
+has sky, adaptive sampling and denoising off) and returns linear radiance per input vertex.
 Emission is made one-sided (strength × (1 − Backfacing)) like radiosity emitters.
 No sample clamping; faces are flat unless the input has (non-flat) corner normals.
 """
@@ -38,6 +38,27 @@ def _material(bpy, name, rho, emit):
         shader = add
     nt.links.new(shader.outputs[0], out.inputs["Surface"])
     return mat
+
+
+def _add_suns(bpy, scene, scene_input) -> None:
+    """Sun lamps of the input as Blender suns (strength = irradiance in W/m²; the lamp's
+    +Z axis toward the sun, it shines along -Z)."""
+    from mathutils import Vector
+
+    from radiosity_addon.core.scene import SunLight
+
+    for k, light in enumerate(getattr(scene_input, "lights", None) or []):
+        if not isinstance(light, SunLight):
+            raise NotImplementedError(f"reference bake of {type(light).__name__}")
+        irr = np.asarray(light.irradiance, float)
+        strength = float(irr.max())
+        data = bpy.data.lights.new(f"sun{k}", "SUN")
+        data.energy = strength
+        data.color = tuple(irr / max(strength, 1e-30))
+        data.angle = float(light.angle)
+        obj = bpy.data.objects.new(f"sun{k}", data)
+        obj.rotation_euler = Vector(light.direction).to_track_quat("Z", "Y").to_euler()
+        scene.collection.objects.link(obj)
 
 
 def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0,
@@ -78,6 +99,7 @@ def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0,
     bg.inputs["Color"].default_value = (*sky, 1.0)
     bg.inputs["Strength"].default_value = 1.0
     sc.world = world
+    _add_suns(bpy, sc, scene_input)
     v = np.asarray(scene_input.vertices, float)
     t = np.asarray(scene_input.triangles, np.int64)
     mats = np.asarray(scene_input.tri_material)

@@ -41,6 +41,7 @@ GATHER_WORKERS = 2  # chunks of the final gather in flight at once
 REFINE_LIGHT_SAMPLES = 16
 ELEMENT_LIGHT_SAMPLES = 16
 ELEMENT_GATHER_RAYS = 32
+ELEMENT_SPREAD = 0.1  # relative spread of an element's vertex light that earns a correction
 BYTES_PER_ELEMENT = 1200  # measured peak of the pipeline per element, for the estimate
 
 
@@ -418,7 +419,47 @@ class BakeJob:
         self.vertex_direct = vdirect
         self._vertex_rows = rows  # what each vertex's gather rays hit, for hidden_vertices
         self.element_direct = vdirect[mesh.tris].mean(axis=1)
+        yield from self._element_correction(gather)
         sh.add_reflected(self.element_direct)
+
+    def _element_correction(self, gather: Gatherer) -> Iterator[None]:
+        """Make each element's direct light its area average where its vertices disagree.
+
+        The mean of three vertex values is the average of their linear interpolant, which
+        misses the curvature of the light across the element: near edges and contacts the
+        exposure to sky and bounce is concave, at shadow edges anything (on the window room
+        the vertex means held 1.9 % less direct power than random interior points). One
+        uniform point x per such element gives the unbiased control-variate estimate
+        mean(vertices) + L(x) − interpolant(x)."""
+        mesh = self.mesh
+        lum = luminance(self.vertex_direct)[mesh.tris]  # (E, 3 corners, 2 sides)
+        hi, lo = lum.max(axis=1), lum.min(axis=1)
+        uneven = (hi - lo) > ELEMENT_SPREAD * np.maximum(hi, 1e-30)  # (E, 2)
+        uneven[:, 1] &= self.two_sided
+        elems, sides = np.nonzero(uneven)
+        if not len(elems):
+            return
+        u = self.rng.random((2, len(elems)))
+        su = np.sqrt(u[0])
+        bary = np.stack([1.0 - su, su * (1.0 - u[1]), su * u[1]], axis=1)  # uniform in area
+        x = np.einsum("ek,ekc->ec", bary, mesh.corners[elems])
+        sign = (1.0 - 2.0 * sides)[:, None]
+        nrm = mesh.normal[elems] * sign
+        rho = self.rho_e[elems]
+        at_x = np.zeros((len(elems), 3))
+
+        def work(sl: slice, rng: np.random.Generator) -> None:
+            d, i, _, _ = gather.parts(
+                x[sl], nrm[sl], nrm[sl], ELEMENT_GATHER_RAYS, ELEMENT_LIGHT_SAMPLES, rng
+            )
+            at_x[sl] = rho[sl] * (d + i)
+
+        yield from self._in_chunks(len(elems), 1024, work)
+        corners = self.vertex_direct[mesh.tris[elems], sides[:, None]]  # (K, 3, 3)
+        interp = np.einsum("ek,ekc->ec", bary, corners)
+        cur = self.element_direct[elems, sides]
+        self.element_direct[elems, sides] = np.maximum(cur + at_x - interp, 0.0)
+        self.stats["corrected_elements"] = len(elems)
 
     def _final(self) -> Iterator[None]:
         st = self.settings
