@@ -419,6 +419,7 @@ class BakeJob:
         self.vertex_direct = vdirect
         self._vertex_rows = rows  # what each vertex's gather rays hit, for hidden_vertices
         self.element_direct = vdirect[mesh.tris].mean(axis=1)
+        self.element_shift = np.zeros_like(self.element_direct)
         yield from self._element_correction(gather)
         sh.add_reflected(self.element_direct)
 
@@ -458,7 +459,9 @@ class BakeJob:
         corners = self.vertex_direct[mesh.tris[elems], sides[:, None]]  # (K, 3, 3)
         interp = np.einsum("ek,ekc->ec", bary, corners)
         cur = self.element_direct[elems, sides]
-        self.element_direct[elems, sides] = np.maximum(cur + at_x - interp, 0.0)
+        new = np.maximum(cur + at_x - interp, 0.0)
+        self.element_direct[elems, sides] = new
+        self.element_shift[elems, sides] = new - cur
         self.stats["corrected_elements"] = len(elems)
 
     def _final(self) -> Iterator[None]:
@@ -498,6 +501,7 @@ class BakeJob:
             vertex_indirect=vi,
             reflectance=self.rho_e,
             contact=contact,
+            element_offset=self.element_shift,
         )
         smp = self.samples
         t_g = time.perf_counter()

@@ -18,7 +18,9 @@ class BakeSettings:
     adaptive_threshold: float = 0.15  # relative jump between neighbours that splits them
     refinement_passes: int = 1  # solve → subdivide → re-solve rounds (0 = off)
     element_budget: int = 200_000  # most elements the mesh may grow to
-    convergence: float = 1e-3  # stop when unshot power < this × emitted power
+    # stop when unshot power < this × the power first put in; 1e-3 left the window room
+    # 1.4 % dark (its sunlit outside holds most of that power and is shot out first)
+    convergence: float = 1e-4
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
     light_samples: int = 512  # shadow rays per output point and emitter group

@@ -221,6 +221,7 @@ class Gatherer:
         vertex_indirect: np.ndarray | None = None,  # (N, 2, 3) part of it not direct
         reflectance: np.ndarray | None = None,  # (E, 3), with vertex_indirect
         contact: np.ndarray | None = None,  # (E, 2) elements partly under other geometry
+        element_offset: np.ndarray | None = None,  # (E, 2, 3) added to all three corners
     ) -> None:
         self.mesh = mesh
         self.engine = engine
@@ -235,6 +236,11 @@ class Gatherer:
         # two extra rows for escaping rays (sky) and rays that gather nothing
         table = np.zeros((2 * e + 2, 3, 3), np.float32)
         table[: 2 * e] = vertex_reflected[mesh.tris].transpose(0, 2, 1, 3).reshape(2 * e, 3, 3)
+        if element_offset is not None:
+            # the shift that makes each element's interpolant average to its area mean
+            # (see BakeJob._element_correction): a far hit sees the element's power
+            shifted = table[: 2 * e] + element_offset.reshape(2 * e, 1, 3)
+            table[: 2 * e] = np.maximum(shifted, 0.0)
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
         self.sky = np.asarray(sky, float)
         # back faces of one-sided elements gather nothing
