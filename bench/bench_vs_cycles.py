@@ -897,7 +897,8 @@ def profile_bake(name: str, preset: str) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--scenes", default="small,dense", help="comma-separated: small, dense")
+    ap.add_argument("--scenes", default="small,dense,room",
+                    help="comma-separated: small, dense, room")
     ap.add_argument("--quick", action="store_true",
                     help="tiny scene (cuts 4), few samples, cheap settings: a smoke run")
     ap.add_argument("--refs-only", action="store_true", help="only the Cycles runs")
