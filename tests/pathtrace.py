@@ -1,5 +1,6 @@
 """A brute-force path tracer for reference values in tests (diffuse surfaces, uniform sky,
-no emitters or lamps): independent of the radiosity machinery, slow but unbiased."""
+point-like sun lamps, no emitters): independent of the radiosity machinery, slow but
+unbiased."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ def outgoing_radiance(
 ) -> np.ndarray:
     """(N, 3) radiance leaving ``points`` (on surfaces of reflectance ``sc.reflectance[0]``
     facing ``normals``): L = ρ · E[L_in] over cosine-sampled paths, every surface
-    two-sided, rays that escape bring ``sc.sky``."""
+    two-sided, rays that escape bring ``sc.sky``; each sun lamp (angle 0) of ``sc.lights``
+    adds ρ E cos / π at every path vertex it reaches (next-event estimation)."""
     rng = np.random.default_rng(seed)
     v = np.asarray(sc.vertices, float)
     lo, hi = v.min(0), v.max(0)
@@ -31,9 +33,22 @@ def outgoing_radiance(
     total = np.zeros((len(p), 3))
     alive = np.arange(len(p))
     first = True
+    suns = [
+        (normalize(np.asarray(sl.direction, float)), np.asarray(sl.irradiance, float))
+        for sl in (sc.lights or [])
+    ]
     for _ in range(bounces):
         if not len(alive):
             break
+        for w, irr in suns:  # direct sun at the current path vertices
+            cos = nrm[alive] @ w
+            lit = alive[cos > 0]
+            if len(lit):
+                o = p[lit] + nrm[lit] * eps
+                blocked = eng.occluded(o, np.repeat(w[None], len(lit), 0), np.full(len(lit), 1e30))
+                ok = lit[~blocked]
+                rho_here = np.asarray(sc.reflectance, float)[0] if first else 1.0
+                total[ok] += (through[ok] * rho_here) * irr * (nrm[ok] @ w)[:, None] / np.pi
         u = rng.random((len(alive), 2))
         r, phi = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
         t, b = orthonormal_frames(nrm[alive])

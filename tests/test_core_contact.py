@@ -134,3 +134,33 @@ def test_without_the_contact_handling_the_rows_are_too_dark(monkeypatch):
     monkeypatch.setattr(job_module, "fill_hidden", lambda mesh, values, hidden: values)
     mean, _ = errors()
     assert mean < -0.10  # measured: -19 %
+
+
+def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():
+    # a sun casts the box's shadow onto the floor: gather rays from the box's bottom rows
+    # and the floor land near a sharp shadow edge (the short-hit path, which must keep the
+    # sky's share of the light it re-evaluates)
+    from radiosity_addon.core.scene import SunLight
+
+    sc, n_box = scene(floor_grid())
+    sc.lights = [SunLight(direction=np.array([1.0, 0.4, 0.8]), irradiance=np.array([3.0] * 3))]
+    res = bake(sc, SETTINGS)
+    v = sc.vertices
+    floor_v = np.arange(n_box, len(v))
+    gap = np.maximum(np.maximum(LO - v[floor_v, :2], v[floor_v, :2] - HI), 0).max(axis=1)
+    near = floor_v[(gap > 0.05) & (gap < 0.6)]
+    idx, nrm = bottom_row(sc, n_box)
+    pts = np.concatenate([v[near], v[idx]])
+    nrms = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(near), 1)), nrm])
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    pts[len(near) :, 2] += core_vertex.NUDGE * diag
+    ref = outgoing_radiance(sc, pts, nrms, paths=20_000, seed=2)[:, 0]
+    ours = radiance_at(sc, res, np.concatenate([near, idx]))[:, 0]
+    rel = ours / ref - 1.0
+    k = len(near)
+    # measured: floor -0.04 % mean / 0.2 % rms, bottom rows -0.3 % / 0.5 % (path tracer
+    # noise ≈ 0.3 %); with the sky left out of the short-hit path the rows were
+    # -0.9 % / 1.6 %
+    for part in (rel[:k], rel[k:]):
+        assert abs(part.mean()) < 0.01
+        assert np.sqrt(np.mean(part**2)) < 0.01

@@ -135,6 +135,21 @@ def test_uniform_sky_on_an_open_plane():
     assert np.allclose(res.corner_radiance, RHO * sc.sky, rtol=1e-9)
 
 
+@pytest.mark.parametrize("tilt_deg", [30.0, 60.0])
+def test_sky_on_a_plane_whose_shading_normal_tilts(tilt_deg):
+    # Corner normals tilted by θ from the true one: the cosine lobe about the shading
+    # normal reaches below the surface, where nothing is gathered. The share of the lobe
+    # above the surface is (1 + cos θ) / 2, so L = ρ · L_sky · (1 + cos θ) / 2.
+    sc = floor()
+    sc.sky = np.array([1.0, 1.0, 1.0])
+    th = np.radians(tilt_deg)
+    n = np.array([np.sin(th), 0.0, np.cos(th)])
+    sc.corner_normals = np.broadcast_to(n, (len(sc.triangles), 3, 3)).copy()
+    res = bake(sc, BakeSettings(max_element_size=0.5, gather_rays=4096, seed=1))
+    want = RHO * (1.0 + np.cos(th)) / 2.0
+    assert res.corner_radiance[..., 0].mean() == pytest.approx(want, rel=0.01)
+
+
 def folded_plane(angle_deg):
     """Two unit quads meeting at x = 0, the second tilted by ``angle_deg`` (negative: a
     convex fold, so the faces do not light each other)."""

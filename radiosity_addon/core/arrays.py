@@ -18,8 +18,9 @@ def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if len(a) == 0:
         return a.copy(), np.zeros(0, np.int64), np.zeros(0, np.int64)
     lo = a.min(axis=0)
-    span = a.max(axis=0) - lo + 1
-    if float(np.prod(span.astype(float))) < 2.0**62:
+    span_f = a.max(axis=0).astype(float) - lo.astype(float) + 1.0  # no int64 wrap-around
+    if float(np.prod(span_f)) < 2.0**62:
+        span = span_f.astype(np.int64)
         key = np.zeros(len(a), np.int64)
         for c in range(a.shape[1]):  # row-major packing keeps lexicographic order
             key = key * span[c] + (a[:, c] - lo[c])

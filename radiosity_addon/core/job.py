@@ -180,6 +180,10 @@ class BakeJob:
         return np.where(self.corner_sample[..., None] >= 0, val[self.corner_sample], 0.0)
 
     def close(self) -> None:
+        try:  # a cancelled bake: end the pipeline, which shuts its worker pools down
+            self._it.close()
+        except ValueError:  # called from inside the pipeline itself (its last step)
+            pass
         if getattr(self, "shooter", None) is not None:
             self.shooter.close()
         if self.engine is not None:
@@ -395,6 +399,7 @@ class BakeJob:
             EPS,
         )
         rows = np.full((nv, 2, ELEMENT_GATHER_RAYS), gather.zero_row, np.int32)
+        vsky = np.zeros((nv, 2, 3))
 
         def work(sl: slice, rng: np.random.Generator) -> None:
             idx = np.arange(nv)[sl]
@@ -413,11 +418,14 @@ class BakeJob:
                     rng,
                 )
                 vdirect[idx, side] = smp.reflectance[idx] * (direct + indirect)
+                vsky[idx, side] = smp.reflectance[idx] * indirect  # sky seen by the gather
                 rows[idx, side] = hit
 
         yield from self._in_chunks(nv, 1024, work)
         self.vertex_direct = vdirect
         self._vertex_rows = rows  # what each vertex's gather rays hit, for hidden_vertices
+        self.vertex_sky = vsky
+        self.two_sided_vertex = two
         self.element_direct = vdirect[mesh.tris].mean(axis=1)
         self.element_shift = np.zeros_like(self.element_direct)
         yield from self._element_correction(gather)
@@ -476,15 +484,19 @@ class BakeJob:
         back[2 * len(mesh) + 1] = True  # the back of a one-sided element
         vi = np.zeros_like(self.vertex_direct)
         vd = np.zeros_like(self.vertex_direct)
+        vs = np.zeros_like(self.vertex_direct)
         count = 0
         contact = np.zeros((len(mesh), 2), bool)
         for side in (0, 1):
             hid = hidden_vertices(self._vertex_rows[:, side], back, self.vertex_direct[:, side])
+            if side == 1:  # one-sided vertices have no back to hide
+                hid &= self.two_sided_vertex
             under = hid[mesh.tris]
             contact[:, side] = under.any(axis=1) & ~under.all(axis=1)
             keep = 1.0 - under.all(axis=1)  # elements wholly hidden drop out
             vi[:, side] = fill_hidden(mesh, vertex_average(mesh, indirect_e[:, side], keep), hid)
             vd[:, side] = fill_hidden(mesh, self.vertex_direct[:, side], hid)
+            vs[:, side] = fill_hidden(mesh, self.vertex_sky[:, side], hid)
             count += int(hid.sum())
         self.stats["hidden_vertices"] = count
         self.stats["contact_elements"] = int(contact.any(axis=1).sum())
@@ -498,10 +510,13 @@ class BakeJob:
             self.two_sided,
             self.scene.sky,
             EPS,
-            vertex_indirect=vi,
+            # what a short hit interpolates besides its exact lamp and emitter light:
+            # the bounce light and the sky's first bounce
+            vertex_indirect=vi + vs,
             reflectance=self.rho_e,
             contact=contact,
-            element_offset=self.element_shift,
+            # contact elements are evaluated where hit; their filled corners stay as they are
+            element_offset=np.where(contact[..., None], 0.0, self.element_shift),
         )
         smp = self.samples
         t_g = time.perf_counter()

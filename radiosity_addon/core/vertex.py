@@ -221,7 +221,7 @@ class Gatherer:
         vertex_indirect: np.ndarray | None = None,  # (N, 2, 3) part of it not direct
         reflectance: np.ndarray | None = None,  # (E, 3), with vertex_indirect
         contact: np.ndarray | None = None,  # (E, 2) elements partly under other geometry
-        element_offset: np.ndarray | None = None,  # (E, 2, 3) added to all three corners
+        element_offset: np.ndarray | None = None,  # (E, 2, 3) shift of each element's mean
     ) -> None:
         self.mesh = mesh
         self.engine = engine
@@ -238,9 +238,16 @@ class Gatherer:
         table[: 2 * e] = vertex_reflected[mesh.tris].transpose(0, 2, 1, 3).reshape(2 * e, 3, 3)
         if element_offset is not None:
             # the shift that makes each element's interpolant average to its area mean
-            # (see BakeJob._element_correction): a far hit sees the element's power
-            shifted = table[: 2 * e] + element_offset.reshape(2 * e, 1, 3)
-            table[: 2 * e] = np.maximum(shifted, 0.0)
+            # (see BakeJob._element_correction): a far hit sees the element's power.
+            # Raised by adding it to the corners; lowered by scaling them, which keeps
+            # them >= 0 without a clamp that would raise the mean again.
+            shift = element_offset.reshape(2 * e, 1, 3).astype(np.float32)
+            corners = table[: 2 * e]
+            mean = corners.mean(axis=1, keepdims=True)
+            scale = np.where(
+                (shift < 0) & (mean > 0), np.maximum(mean + shift, 0) / np.maximum(mean, 1e-30), 1
+            )
+            table[: 2 * e] = np.where(shift < 0, corners * scale, corners + shift)
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
         self.sky = np.asarray(sky, float)
         # back faces of one-sided elements gather nothing
@@ -384,8 +391,9 @@ class Gatherer:
             emitted /= count
         ones = np.full((1, count), 1.0 / count, np.float32)
         mean = np.matmul(ones, value.reshape(m, count, 3))[:, 0].astype(float)
-        if self.sky.any():
-            mean += miss.reshape(m, count).mean(axis=1)[:, None] * self.sky
+        if self.sky.any():  # rays that escaped; not those below the surface, never cast
+            escaped = row == self.sky_row
+            mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
         inv_t = np.reciprocal(np.maximum(dist, 1e-12)).reshape(m, count).mean(axis=1)
         return mean, emitted, inv_t.astype(float), row.reshape(m, count)
 
