@@ -34,16 +34,20 @@ def orthonormal_frames(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, s
 
 
-def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Uniform points on triangles from uniform (u, v) in [0,1)² (square-root mapping)."""
+def uniform_barycentric(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(…, 3) barycentric weights of uniform points on a triangle from uniform (u, v) in
+    [0,1)² (square-root mapping)."""
     su = np.sqrt(u)
-    b0 = 1.0 - su
-    b1 = su * (1.0 - v)
-    b2 = su * v
+    return np.stack([1.0 - su, su * (1.0 - v), su * v], axis=-1)
+
+
+def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Uniform points on triangles from uniform (u, v) in [0,1)²."""
+    b = uniform_barycentric(u, v)
     return (
-        b0[..., None] * corners[..., 0, :]
-        + b1[..., None] * corners[..., 1, :]
-        + b2[..., None] * corners[..., 2, :]
+        b[..., 0:1] * corners[..., 0, :]
+        + b[..., 1:2] * corners[..., 1, :]
+        + b[..., 2:3] * corners[..., 2, :]
     )
 
 

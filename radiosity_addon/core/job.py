@@ -18,7 +18,7 @@ import numpy as np
 from .arrays import unique_rows
 from .direct import DirectLight, Emitters
 from .errors import BakeCancelled, BakeInputError
-from .geometry import luminance, triangle_areas_normals
+from .geometry import luminance, triangle_areas_normals, uniform_barycentric
 from .mesh import ElementMesh, build_elements, plane_groups, split
 from .raycast import RayEngine, make_engine
 from .scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
@@ -449,8 +449,7 @@ class BakeJob:
         if not len(elems):
             return
         u = self.rng.random((2, len(elems)))
-        su = np.sqrt(u[0])
-        bary = np.stack([1.0 - su, su * (1.0 - u[1]), su * u[1]], axis=1)  # uniform in area
+        bary = uniform_barycentric(u[0], u[1])  # (K, 3), uniform in area
         x = np.einsum("ek,ekc->ec", bary, mesh.corners[elems])
         sign = (1.0 - 2.0 * sides)[:, None]
         nrm = mesh.normal[elems] * sign
@@ -479,16 +478,15 @@ class BakeJob:
         # hidden vertices (under or inside other geometry) are left out of the averages
         # and filled from their visible neighbours, so no contact darkens what is seen
         indirect_e = sh.L - self.element_direct
-        back = np.zeros(2 * len(mesh) + 2, bool)  # hit-table rows that are a back face
-        back[1 : 2 * len(mesh) : 2] = True
-        back[2 * len(mesh) + 1] = True  # the back of a one-sided element
         vi = np.zeros_like(self.vertex_direct)
         vd = np.zeros_like(self.vertex_direct)
         vs = np.zeros_like(self.vertex_direct)
         count = 0
         contact = np.zeros((len(mesh), 2), bool)
         for side in (0, 1):
-            hid = hidden_vertices(self._vertex_rows[:, side], back, self.vertex_direct[:, side])
+            hid = hidden_vertices(
+                self._vertex_rows[:, side], len(mesh), self.vertex_direct[:, side]
+            )
             if side == 1:  # one-sided vertices have no back to hide
                 hid &= self.two_sided_vertex
             under = hid[mesh.tris]

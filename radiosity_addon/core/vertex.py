@@ -178,14 +178,18 @@ def fill_hidden(mesh: ElementMesh, values: np.ndarray, hidden: np.ndarray) -> np
     return out
 
 
-def hidden_vertices(rows: np.ndarray, back_rows: np.ndarray, direct: np.ndarray) -> np.ndarray:
-    """(N,) vertices with no direct light whose gather rays (``rows``: (N, k) hit-table
-    rows) all met the back of a surface: under a box standing on the floor, inside a
-    closed object. Two-sided or not, an oriented solid is seen from inside only by its
-    back faces; a point that sees any front face or the sky is visible."""
+def hidden_vertices(rows: np.ndarray, elements: int, direct: np.ndarray) -> np.ndarray:
+    """(N,) vertices with no direct light whose gather rays (``rows``: (N, k) rows of the
+    hit table of a ``Gatherer`` over ``elements`` elements) all met the back of a surface:
+    under a box standing on the floor, inside a closed object. Two-sided or not, an
+    oriented solid is seen from inside only by its back faces; a point that sees any front
+    face or the sky is visible."""
     if rows.shape[1] == 0:
         return np.zeros(len(rows), bool)
-    return (direct.max(axis=1) <= 0) & np.take(back_rows, rows).all(axis=1)
+    back = np.zeros(2 * elements + 2, bool)  # rows 2·element + 1, and zero_row
+    back[1 : 2 * elements : 2] = True
+    back[2 * elements + 1] = True  # the back of a one-sided element
+    return (direct.max(axis=1) <= 0) & np.take(back, rows).all(axis=1)
 
 
 def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -339,6 +343,12 @@ class Gatherer:
         bary = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float32)
         bary[miss] = (1.0, 0.0, 0.0)
         value = np.einsum("ik,ikc->ic", bary, np.take(self.table, row, axis=0))
+        def hit_points(k):
+            """Hit element, side, point and the normal of that side, for rays ``k``."""
+            jk, sk = j[k], row[k] % 2
+            x = start[k // count] + d[k].astype(float) * dist[k].astype(float)[:, None]
+            return jk, sk, x, self.mesh.normal[jk] * (1.0 - 2.0 * sk)[:, None]
+
         on_contact = np.zeros(0, np.int64)
         if not nested and self.rho is not None:
             # An element that runs under other geometry (the floor under a box) cannot be
@@ -347,10 +357,7 @@ class Gatherer:
             # point itself: exact direct light and a small one-bounce gather.
             on_contact = np.flatnonzero(np.take(self.contact_row, row))
             if len(on_contact):
-                jc, sc = j[on_contact], row[on_contact] % 2
-                dc, tc = d[on_contact].astype(float), dist[on_contact].astype(float)
-                x = start[on_contact // count] + dc * tc[:, None]
-                nh = self.mesh.normal[jc] * (1.0 - 2.0 * sc)[:, None]
+                jc, _, x, nh = hit_points(on_contact)
                 ed, ei, _, _ = self.parts(
                     x, nh, nh, CONTACT_GATHER, SHORT_HIT_SAMPLES, rng, nested=True
                 )
@@ -364,10 +371,7 @@ class Gatherer:
             near[on_contact] = False
             short = np.flatnonzero(near)
             if len(short):
-                js, ss = j[short], row[short] % 2
-                ds, ts = d[short].astype(float), dist[short].astype(float)
-                x = start[short // count] + ds * ts[:, None]
-                nh = self.mesh.normal[js] * (1.0 - 2.0 * ss)[:, None]
+                js, ss, x, nh = hit_points(short)
                 e = self.direct.irradiance(x, nh, nh, SHORT_HIT_SAMPLES, rng)
                 tri = self.mesh.tris[js]
                 us, vs = u[short, None], v[short, None]
