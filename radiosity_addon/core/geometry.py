@@ -54,6 +54,7 @@ def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.nd
 def luminance(rgb: np.ndarray) -> np.ndarray:
     """Rec. 709 luminance of linear RGB (used only to rank shooters and split elements)."""
     rgb = np.asarray(rgb)
-    # as one (N, 3) @ (3,) product: matmul over a stack of small matrices is much slower
-    flat = rgb.reshape(-1, 3) @ np.array([0.2126, 0.7152, 0.0722])
+    # einsum, not `@`: a matrix-vector product this long is threaded by OpenBLAS, whose
+    # idle workers then spin (sched_yield) on the cores the bake's own threads need
+    flat = np.einsum("ic,c->i", rgb.reshape(-1, 3), np.array([0.2126, 0.7152, 0.0722]))
     return flat.reshape(rgb.shape[:-1])

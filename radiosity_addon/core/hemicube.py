@@ -89,3 +89,40 @@ def pixel_samples_batch(
         rot[:, 2, 2] = 1.0
         dirs = np.matmul(dirs, rot)
     return dirs, ff.astype(np.float64)
+
+
+POOL_PIXELS = 1 << 17  # pixels kept per resolution in a pattern pool (2.6 MB)
+
+
+@lru_cache(maxsize=16)
+def pattern_pool(resolution: int) -> tuple[np.ndarray, np.ndarray]:
+    """A fixed set of jittered hemi-cubes, each with its pixels in a random order:
+    (P, n, 3) float32 directions and (P, n) delta form factors summing to 1 per cube.
+
+    Shooting draws a cube from it and turns it by a random angle about the normal (in
+    the frame it builds anyway), which is ~5× cheaper than jittering every pixel anew;
+    the random pixel order pairs each pixel with a random one of the origins, which are
+    laid out in stratified order over the shooter. Seeded by the resolution: the same
+    cubes in every run, so a bake stays deterministic."""
+    n = ray_count(resolution)
+    count = int(np.clip(POOL_PIXELS // n, 8, 64))
+    rng = np.random.default_rng(resolution)
+    dirs, ff = pixel_samples_batch(resolution, count, rng)
+    order = rng.permuted(np.broadcast_to(np.arange(n), (count, n)), axis=1)
+    dirs = np.take_along_axis(dirs, order[..., None], axis=1)
+    ff = np.take_along_axis(ff, order, axis=1)
+    ff /= ff.sum(axis=1, keepdims=True)  # in float64: a closed scene keeps its energy
+    dirs.flags.writeable = False
+    ff.flags.writeable = False
+    return dirs, ff
+
+
+def resolution_levels(resolution: int, lowest: int) -> np.ndarray:
+    """Even resolutions from ``resolution`` down to ``lowest`` in steps of √2 in size
+    (2× in rays), so that weak shooters share a few pattern pools."""
+    levels = {int(resolution)}
+    r = float(resolution)
+    while r / np.sqrt(2) >= lowest - 1e-9:
+        r /= np.sqrt(2)
+        levels.add(max(lowest, 2 * round(r / 2)))
+    return np.array(sorted(levels))

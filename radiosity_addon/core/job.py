@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import replace
 
 import numpy as np
@@ -364,7 +364,14 @@ class BakeJob:
         self.rho_e = rho * reflects[:, None]
         self.emit_e = emit
         self.shooter = Shooter(
-            mesh, self.engine, self.rho_e, self.two_sided, st.hemicube_resolution, EPS, self.rng
+            mesh,
+            self.engine,
+            self.rho_e,
+            self.two_sided,
+            st.hemicube_resolution,
+            EPS,
+            self.rng,
+            workers=1 if st.threads == 1 else GATHER_WORKERS,
         )
         self.emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit)
         self.direct = DirectLight(self.engine, self.emitters, self.scene.lights, EPS)
@@ -578,11 +585,12 @@ class BakeJob:
         return direct, indirect, hmean
 
     def _in_chunks(self, n: int, chunk: int, work, start: float | None = None, span: float = 0):
-        """Run ``work(slice, rng)`` over ``n`` items in chunks, two chunks at a time on
-        worker threads (a generator: yields after each pair).
+        """Run ``work(slice, rng)`` over ``n`` items in chunks on worker threads, keeping
+        ``GATHER_WORKERS`` chunks in flight (a generator: yields as each one finishes).
 
         Numpy on one chunk overlaps Embree on the other (both release the GIL), which
-        keeps both cores busy. One generator per chunk, drawn in order: the same seed
+        keeps both cores busy; a new chunk starts the moment one ends, so no core waits
+        for the slower of a pair. One generator per chunk, drawn in order: the same seed
         gives the same bake however the threads interleave."""
         starts = list(range(0, n, chunk))
         seeds = self.rng.integers(0, 2**63, size=len(starts))
@@ -592,11 +600,19 @@ class BakeJob:
             work(slice(starts[k], starts[k] + chunk), np.random.default_rng(seeds[k]))
 
         with ThreadPoolExecutor(workers) as pool:
-            for k0 in range(0, len(starts), workers):
-                list(pool.map(run, range(k0, min(k0 + workers, len(starts)))))
+            flying = {pool.submit(run, k) for k in range(min(workers, len(starts)))}
+            queued = len(flying)
+            finished = 0
+            while flying:
+                done, flying = wait(flying, return_when=FIRST_COMPLETED)
+                for f in done:
+                    f.result()  # a worker's exception surfaces here
+                finished += len(done)
+                while queued < len(starts) and len(flying) < workers:
+                    flying.add(pool.submit(run, queued))
+                    queued += 1
                 if start is not None:
-                    done = min(1.0, (k0 + workers) * chunk / max(n, 1))
-                    self.fraction = start + span * done
+                    self.fraction = start + span * min(1.0, finished * chunk / max(n, 1))
                 yield
 
     def _sample_edges(self) -> np.ndarray:

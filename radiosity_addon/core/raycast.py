@@ -19,8 +19,8 @@ CHUNK = 1 << 15  # rays per engine call: large enough to amortise Python, small 
 class Hits:
     prim: np.ndarray  # (N,) triangle index (int32 from Embree), -1 where the ray escaped
     t: np.ndarray  # (N,) distance along the unit direction (inf on a miss); float32 from Embree
-    u: np.ndarray  # barycentric weight of corner 1
-    v: np.ndarray  # barycentric weight of corner 2
+    u: np.ndarray  # barycentric weight of corner 1 (0 on a miss)
+    v: np.ndarray  # barycentric weight of corner 2 (0 on a miss)
 
 
 class RayEngine:
@@ -60,7 +60,9 @@ class EmbreeEngine(RayEngine):
         self._count_lock = threading.Lock()
 
     def _map(self, fn, n: int):
-        slices = [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+        k = -(-n // CHUNK)  # as many equal slices as CHUNK needs: no short straggler
+        edges = [n * i // k for i in range(k + 1)]
+        slices = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
         if self._pool is None or len(slices) == 1:
             return [fn(s) for s in slices]
         return list(self._pool.map(fn, slices))
@@ -84,7 +86,10 @@ class EmbreeEngine(RayEngine):
             v[s] = r["v"]
 
         self._map(run, n)
-        t[prim < 0] = np.inf
+        miss = prim < 0  # Embree leaves u, v of a miss as they were: make them 0
+        t[miss] = np.inf
+        u[miss] = 0.0
+        v[miss] = 0.0
         return Hits(prim, t, u, v)
 
     def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:

@@ -4,11 +4,11 @@ Quantities are outgoing *radiance* per element side, L = B / π (Lambertian), so
 shooting update ΔB_j += ρ_j ΔB_i F_ij A_i / A_j holds unchanged for L. Each element has a
 front (0) and a back (1) side; only two-sided elements ever light their back.
 Shots are batched: the patches with the largest unshot power ΔL·A are shot together in
-one ray batch, which keeps Embree busy on every core. Within a batch, the rays of one
-resolution group are cast while the next group is built and the previous one delivered,
-so numpy works while Embree casts; every group is built before any light lands, so the
-result is that of one batch. (Letting a whole batch fly while the next is chosen doubled
-the shots: the next choice cannot see what is about to land.)
+one ray batch, split into parts of ~32k rays that worker threads build, cast and sum on
+their own (numpy on one part overlaps Embree on the other: both release the GIL). Every
+part reads the unshot light before any of it lands, so the result is that of one batch.
+(Letting a whole batch fly while the next is chosen doubled the shots: the next choice
+cannot see what is about to land.)
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .geometry import luminance, orthonormal_frames, sample_triangles
-from .hemicube import pixel_samples_batch, ray_count
+from .hemicube import pattern_pool, ray_count, resolution_levels
 from .mesh import ElementMesh
 from .raycast import RayEngine
 
 MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this many cubes
 BATCH_RAYS = 1 << 16
 MIN_RESOLUTION = 8
+PARTS = 2  # a batch is split into this many parts for the worker threads
 
 
 class Shooter:
@@ -37,12 +38,15 @@ class Shooter:
         resolution: int,
         eps: float,
         rng: np.random.Generator,
+        workers: int = 2,
     ) -> None:
         self.mesh = mesh
+        self.workers = max(1, workers)
         self.engine = engine
         self.rho = reflectance
         self.two_sided = two_sided
         self.resolution = resolution
+        self._levels = resolution_levels(resolution, min(MIN_RESOLUTION, resolution))
         self.eps = eps
         self.rng = rng
         e = len(mesh)
@@ -61,7 +65,7 @@ class Shooter:
         self._start = np.searchsorted(mesh.patch[order], np.arange(npatch + 1))
         self.shots = 0
         self.initial_power = 0.0
-        self._pool: ThreadPoolExecutor | None = None  # casts one group while numpy works
+        self._pool: ThreadPoolExecutor | None = None  # workers that build, cast and sum parts
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
         self.overall_reflectance = 1.0 / (1.0 - np.clip(rho_area, 0.0, 0.999))
 
@@ -104,11 +108,36 @@ class Shooter:
         """Shoot the patches with the most unshot power; returns rays cast (0 = nothing).
 
         Rays per shot follow the power shot, so every ray carries about the same energy:
-        a patch holding a share ≥ 1/16 of the initial power casts up to 16 full
+        a patch holding a share ≥ 1/32 of the initial power casts up to 32 full
         hemi-cubes, a weaker one a single cube of reduced resolution (≥ 8)."""
+        plan = self._plan()
+        if not plan:
+            return 0
+        parts = _parts(plan, PARTS)  # not per worker: the same bake on any core count
+        seeds = self.rng.integers(0, 2**63, size=len(parts))
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.workers)
+        # every part reads the unshot light before any of it is zeroed or lands
+        landed = list(self._pool.map(self._shoot_part, parts, seeds))
+        keys = np.array([k for k, _, _ in plan])
+        elems, sides, _ = self._elements_of(keys)
+        self.unshot[elems, sides] = 0.0
+        self._unshot_w[elems, sides] = 0.0
+        for slot, flux in landed:
+            self._land(slot, flux)
+        self.shots += len(plan)
+        return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def _plan(self) -> list[tuple[int, int, int]]:
+        """(patch side key = 2·patch + side, hemi-cubes, resolution) of the next batch."""
         flat = self.patch_power().reshape(-1)
         if not flat.size or flat.max() <= 0:
-            return 0
+            return []
         order = np.argsort(-flat)
         ref = max(self.initial_power, flat[order[0]])
         plan, rays = [], 0
@@ -120,78 +149,28 @@ class Shooter:
                 m, res = int(min(np.ceil(share), MAX_HEMICUBES)), self.resolution
             else:
                 m = 1
-                res = int(max(MIN_RESOLUTION, 2 * round(self.resolution * np.sqrt(share) / 2)))
+                want = self.resolution * np.sqrt(share)  # rays ∝ power shot
+                res = int(self._levels[np.abs(np.log(self._levels / want)).argmin()])
             plan.append((int(k), m, res))
             rays += m * ray_count(res)
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1)
-        flying, cast = [], 0
-        for res in sorted({r for _, _, r in plan}, reverse=True):  # biggest group first
-            group = [(k, m) for k, m, r in plan if r == res]
-            o, d, en = self._group_rays(group, res)
-            flying.append((self._pool.submit(self.engine.intersect, o, d), d, en))
-            cast += len(o)
-        for future, d, en in flying:
-            self._deliver(future.result(), d, en)
-        self.shots += len(plan)
-        return cast
+        return plan
 
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
-
-    def _group_rays(self, group: list[tuple[int, int]], res: int):
-        """Rays of patch sides shot at one resolution, and the energy each carries;
-        zeroes what they shoot.
-
-        Origins are spread over each patch in proportion to its elements' own unshot
-        power (stratified), so a patch that is half in shadow shoots from its lit half:
-        the patch is the unit that is chosen, elements are what shoot."""
-        keys = np.array([k for k, _ in group])
-        cubes = np.array([m for _, m in group])
-        patch, side = keys // 2, keys % 2
-        # elements of every chosen patch side, one segment each
+    def _elements_of(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Elements of patch sides ``keys``, their sides, and the index of their key."""
+        patch = keys // 2
         lo, hi = self._start[patch], self._start[patch + 1]
         seg_len = hi - lo
-        seg = np.repeat(np.arange(len(group)), seg_len)
+        seg = np.repeat(np.arange(len(keys)), seg_len)
         pos = np.arange(seg_len.sum()) - np.repeat(np.cumsum(seg_len) - seg_len, seg_len)
-        elems = self._order[np.repeat(lo, seg_len) + pos]
-        esides = side[seg]
-        flux = self.unshot[elems, esides] * self.mesh.area[elems, None]
-        w = luminance(flux)
-        wsum = np.bincount(seg, w, minlength=len(group))
-        prob = w / wsum[seg]
-        seg_prob = np.bincount(seg, prob)
-        cdf = np.cumsum(prob) - np.repeat(np.cumsum(seg_prob) - seg_prob, seg_len)
-        cdf = np.minimum(cdf, 1.0) + seg  # monotone across segments
-        # hemi-cubes, each with its patch side
-        ncube = int(cubes.sum())
-        cube_of = np.repeat(np.arange(len(group)), cubes)
-        local, ff = pixel_samples_batch(res, ncube, self.rng)
-        n = local.shape[1]
-        ff = ff / cubes[cube_of, None]
-        u = (np.arange(n)[None, :] + self.rng.random((ncube, n))) / n
-        u = self.rng.permuted(u, axis=1)  # strata in random pixel order, per cube
-        target = (u * (1.0 - 1e-12) + cube_of[:, None]).reshape(-1)
-        pick = np.searchsorted(cdf, target, side="right")
-        pick = np.clip(pick, 0, len(elems) - 1)
-        e = np.take(elems, pick)
-        uv = self.rng.random((2, len(e)), dtype=np.float32)
-        pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
-        per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
-        energy = np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)
-        normal = self.patch_normal[patch] * (1.0 - 2.0 * side)[:, None]
-        cn = normal[cube_of]  # (C, 3)
-        t, s = orthonormal_frames(cn)
-        frame = np.stack([t, s, cn], axis=1).astype(np.float32)  # (C, 3, 3) rows t, s, n
-        world = np.matmul(local.astype(np.float32), frame).reshape(-1, 3)
-        self.unshot[elems, esides] = 0.0
-        self._unshot_w[elems, esides] = 0.0
-        origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
-        return origin, world, energy
+        return self._order[np.repeat(lo, seg_len) + pos], (keys % 2)[seg], seg
 
-    def _deliver(self, hits, dirs: np.ndarray, energy: np.ndarray) -> None:
+    def _shoot_part(self, part, seed) -> tuple[np.ndarray, np.ndarray]:
+        """Cast one part of a batch on the calling worker thread and sum the flux each
+        element side receives: (hit slots 2·element + side, (K, 3) flux)."""
+        rng = np.random.default_rng(seed)
+        rays = [self._part_rays(group, rng) for group in part]
+        origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
+        hits = self.engine.intersect(origin, dirs)
         ok = np.flatnonzero(hits.prim >= 0)
         j = np.take(hits.prim, ok)
         cosh = np.einsum("ij,ij->i", np.take(dirs, ok, axis=0), np.take(self._normal32, j, axis=0))
@@ -199,13 +178,100 @@ class Shooter:
         good = ~side | np.take(self.two_sided, j)
         slot = (2 * j + side)[good]
         en = np.take(energy, ok[good], axis=0)
-        # sum energy per element side (bincount: no sort), then touch only those hit
+        # energy per element side (bincount: no sort), then only the sides hit
         nslot = 2 * len(self.mesh)
-        count = np.bincount(slot, minlength=nslot)
-        hit = np.flatnonzero(count)
+        hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
         flux = np.stack([np.bincount(slot, en[:, c], minlength=nslot)[hit] for c in range(3)], 1)
+        return hit, flux
+
+    def _part_rays(self, group, rng: np.random.Generator):
+        """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
+        carries (W, normalised units).
+
+        Origins are spread over each patch in proportion to its elements' own unshot
+        power, so a patch that is half in shadow shoots from its lit half: the patch is
+        the unit that is chosen, elements are what shoot. Each cube lays its n origins
+        out by systematic sampling of that power (one random offset: the k-th origin in
+        the k-th n-quantile), in element order; the pool's random pixel order pairs them
+        with directions."""
+        res, keys, cubes, total = group
+        elems, esides, seg = self._elements_of(keys)
+        flux = self.unshot[elems, esides] * self.mesh.area[elems, None]
+        w = luminance(flux)
+        wsum = np.bincount(seg, w, minlength=len(keys))
+        prob = w / wsum[seg]
+        # one column per cube: its patch side's elements and their cumulative power
+        cube_of = np.repeat(np.arange(len(keys)), cubes)
+        ncube = len(cube_of)
+        seg_len = np.bincount(seg, minlength=len(keys))
+        first = np.cumsum(seg_len) - seg_len
+        cl = seg_len[cube_of]
+        row = np.repeat(np.arange(ncube), cl)
+        at = np.arange(cl.sum()) - np.repeat(np.cumsum(cl) - cl, cl) + np.repeat(first[cube_of], cl)
+        cdf = np.cumsum(prob)
+        base = np.repeat(cdf[first] - prob[first], seg_len)  # cdf at each segment's start
+        cdf_in = cdf - base  # within its segment, ends at 1
+        cdf_in[first + seg_len - 1] = 1.0
+        pool_dirs, pool_ff = pattern_pool(res)
+        n = pool_dirs.shape[1]
+        xi = rng.random(ncube)
+        # systematic sampling: origins of cube c in element at[k] = floor(n·cdf + ξ) steps
+        upto = np.floor(cdf_in[at] * n + xi[row]).astype(np.int64)
+        prev = np.empty_like(upto)
+        prev[1:] = upto[:-1]
+        starts = np.cumsum(cl) - cl
+        prev[starts] = np.floor(xi).astype(np.int64)  # 0
+        take = upto - prev
+        pick = np.repeat(at, take)  # (ncube·n,) index into elems, cube after cube
+        e = np.take(elems, pick)
+        uv = rng.random((2, len(e)), dtype=np.float32)
+        pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
+        # hemi-cubes from the pool, each turned by its own angle about its normal
+        pat = rng.integers(0, len(pool_dirs), ncube)
+        local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)
+        ff = np.take(pool_ff, pat, axis=0) / total[cube_of, None]
+        per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
+        energy = (np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)).astype(np.float32)
+        side = keys % 2
+        cn = (self.patch_normal[keys // 2] * (1.0 - 2.0 * side)[:, None])[cube_of]  # (C, 3)
+        t, s = orthonormal_frames(cn)
+        phi = rng.random(ncube) * 2.0 * np.pi
+        c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
+        frame = np.stack([c * t + si * s, c * s - si * t, cn], axis=1).astype(np.float32)
+        world = np.matmul(local, frame).reshape(-1, 3)
+        origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
+        return origin, world, energy
+
+    def _land(self, hit: np.ndarray, flux: np.ndarray) -> None:
+        """Reflect the flux received by element sides ``hit`` (2·element + side)."""
         e, sd = hit // 2, hit % 2
         dl = self.rho[e] * flux / self.mesh.area[e, None]
         self.L[e, sd] += dl
         self.unshot[e, sd] += dl
         self._unshot_w[e, sd] = luminance(self.unshot[e, sd]) * self.mesh.area[e]
+
+
+def _parts(plan: list[tuple[int, int, int]], workers: int) -> list[list[tuple]]:
+    """Split a batch into ``workers`` parts of about equal rays for the worker threads.
+    A part is a list of groups at one resolution each: (resolution, keys, cubes in this
+    group, cubes of the key's whole shot); a shot of many cubes may span parts, each cube
+    carrying 1/cubes of its shot."""
+    cubes = sorted(((r, k, m) for k, m, r in plan for _ in range(m)), reverse=True)
+    per = np.array([ray_count(r) for r, _, _ in cubes])
+    edge = np.cumsum(per) - per / 2  # each cube to the worker holding its middle
+    owner = np.minimum((edge * workers // per.sum()).astype(int), workers - 1)
+    parts = []
+    for w in range(workers):
+        mine = [c for c, o in zip(cubes, owner, strict=True) if o == w]
+        groups = {}
+        for r, k, m in mine:
+            g = groups.setdefault(r, {})
+            g[k] = (g.get(k, (0, m))[0] + 1, m)
+        part = [
+            (r, np.array(list(g)), np.array([c for c, _ in g.values()]),
+             np.array([m for _, m in g.values()]))
+            for r, g in groups.items()
+        ]
+        if part:
+            parts.append(part)
+    return parts

@@ -340,9 +340,14 @@ class Gatherer:
             below = np.ones(total, bool)
             below[cast] = False
             row[below] = self.zero_row
-        bary = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float32)
-        bary[miss] = (1.0, 0.0, 0.0)
-        value = np.einsum("ik,ikc->ic", bary, np.take(self.table, row, axis=0))
+        # what each ray sees: its row's corners weighted by where it hit; misses have
+        # u = v = 0 (the engine's promise) on a zero row
+        corners = np.take(self.table, row, axis=0)  # (total, 3, 3)
+        bary = np.empty((total, 3), np.float32)
+        bary[:, 1], bary[:, 2] = u, v
+        bary[:, 0] = 1.0 - u - v
+        exact = []  # (rays, their radiance) where the interpolant is replaced
+
         def hit_points(k):
             """Hit element, side, point and the normal of that side, for rays ``k``."""
             jk, sk = j[k], row[k] % 2
@@ -361,7 +366,7 @@ class Gatherer:
                 ed, ei, _, _ = self.parts(
                     x, nh, nh, CONTACT_GATHER, SHORT_HIT_SAMPLES, rng, nested=True
                 )
-                value[on_contact] = self.rho[jc] * (ed + ei)
+                exact.append((on_contact, self.rho[jc] * (ed + ei)))
         if self.vi is not None and not nested:
             # A hit closer than a few element sizes sees the element's interpolation error
             # magnified (contact shadows, corners): take its direct light exactly there.
@@ -380,7 +385,7 @@ class Gatherer:
                     + us * self.vi[tri[:, 1], ss]
                     + vs * self.vi[tri[:, 2], ss]
                 )
-                value[short] = self.rho[js] * e / np.pi + ind
+                exact.append((short, self.rho[js] * e / np.pi + ind))
         emitted = np.zeros((m, 3))
         k = np.flatnonzero(np.take(self.emits_row, row))
         if len(k):
@@ -393,8 +398,14 @@ class Gatherer:
             for ch in range(3):
                 emitted[:, ch] = np.bincount(k // count, contrib[:, ch], minlength=m)
             emitted /= count
-        ones = np.full((1, count), 1.0 / count, np.float32)
-        mean = np.matmul(ones, value.reshape(m, count, 3))[:, 0].astype(float)
+        # the mean over each point's rays as one (1 × 3·count) @ (3·count × 3) product
+        mean = np.matmul(bary.reshape(m, 1, 3 * count), corners.reshape(m, 3 * count, 3))
+        mean = mean[:, 0].astype(float)
+        for k, val in exact:  # swap those rays' interpolated value for the exact one
+            delta = val - np.einsum("ik,ikc->ic", bary[k], corners[k])
+            for ch in range(3):
+                mean[:, ch] += np.bincount(k // count, delta[:, ch], minlength=m)
+        mean /= count
         if self.sky.any():  # rays that escaped; not those below the surface, never cast
             escaped = row == self.sky_row
             mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
