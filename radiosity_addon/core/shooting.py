@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .geometry import luminance, orthonormal_frames, sample_triangles
-from .hemicube import pattern_pool, ray_count, resolution_levels
+from .hemicube import pattern_pool, pixel_samples_batch, ray_count, resolution_levels
 from .mesh import ElementMesh
 from .raycast import RayEngine
 
@@ -212,8 +212,7 @@ class Shooter:
         base = np.repeat(cdf[first] - prob[first], seg_len)  # cdf at each segment's start
         cdf_in = cdf - base  # within its segment, ends at 1
         cdf_in[first + seg_len - 1] = 1.0
-        pool_dirs, pool_ff = pattern_pool(res)
-        n = pool_dirs.shape[1]
+        n = ray_count(res)
         xi = rng.random(ncube)
         # systematic sampling: origins of cube c in element at[k] = floor(n·cdf + ξ) steps
         upto = np.floor(cdf_in[at] * n + xi[row]).astype(np.int64)
@@ -223,13 +222,20 @@ class Shooter:
         prev[starts] = np.floor(xi).astype(np.int64)  # 0
         take = upto - prev
         pick = np.repeat(at, take)  # (ncube·n,) index into elems, cube after cube
+        if res == self.resolution:
+            # full cubes carry most of the power (a sunlit outside seen through a window):
+            # freshly jittered, as a small pool's fixed pixels alias on them
+            local, ff = pixel_samples_batch(res, ncube, rng)
+            pick = rng.permuted(pick.reshape(ncube, n), axis=1).reshape(-1)
+        else:  # the weak tail: cubes from the pool (each turned below)
+            pool_dirs, pool_ff = pattern_pool(res)
+            pat = rng.integers(0, len(pool_dirs), ncube)
+            local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)
+            ff = np.take(pool_ff, pat, axis=0)
+        ff = ff / total[cube_of, None]
         e = np.take(elems, pick)
         uv = rng.random((2, len(e)), dtype=np.float32)
         pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
-        # hemi-cubes from the pool, each turned by its own angle about its normal
-        pat = rng.integers(0, len(pool_dirs), ncube)
-        local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)
-        ff = np.take(pool_ff, pat, axis=0) / total[cube_of, None]
         per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
         energy = (np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)).astype(np.float32)
         side = keys % 2
