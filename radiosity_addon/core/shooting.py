@@ -26,6 +26,7 @@ MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this man
 BATCH_RAYS = 1 << 16
 MIN_RESOLUTION = 8
 PARTS = 2  # a batch is split into this many parts for the worker threads
+FIRST_SHORTER = 0.1  # the first part's share of rays is this much below 1 / PARTS
 
 
 class Shooter:
@@ -117,14 +118,16 @@ class Shooter:
         seeds = self.rng.integers(0, 2**63, size=len(parts))
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.workers)
-        # every part reads the unshot light before any of it is zeroed or lands
-        landed = list(self._pool.map(self._shoot_part, parts, seeds))
+        # what each shot sends is read before any of it is zeroed or lands
+        shots = [[(g, self._unshot_of(g[1])) for g in part] for part in parts]
         keys = np.array([k for k, _, _ in plan])
         elems, sides, _ = self._elements_of(keys)
-        self.unshot[elems, sides] = 0.0
-        self._unshot_w[elems, sides] = 0.0
-        for slot, flux in landed:
-            self._land(slot, flux)
+        slot = 2 * elems + sides
+        self.unshot.reshape(-1, 3)[slot] = 0.0
+        self._unshot_w.reshape(-1)[slot] = 0.0
+        flying = [self._pool.submit(self._shoot_part, *a) for a in zip(shots, seeds, strict=True)]
+        for f in flying:  # in order, so that a seed gives the same sums; the first part
+            self._land(*f.result())  # is the smaller and lands while the next casts
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
 
@@ -164,11 +167,17 @@ class Shooter:
         pos = np.arange(seg_len.sum()) - np.repeat(np.cumsum(seg_len) - seg_len, seg_len)
         return self._order[np.repeat(lo, seg_len) + pos], (keys % 2)[seg], seg
 
+    def _unshot_of(self, keys: np.ndarray):
+        """The elements of patch sides ``keys``, their sides, key index, and unshot flux."""
+        elems, esides, seg = self._elements_of(keys)
+        flux = self.unshot.reshape(-1, 3)[2 * elems + esides] * self.mesh.area[elems, None]
+        return elems, esides, seg, flux
+
     def _shoot_part(self, part, seed) -> tuple[np.ndarray, np.ndarray]:
         """Cast one part of a batch on the calling worker thread and sum the flux each
         element side receives: (hit slots 2·element + side, (K, 3) flux)."""
         rng = np.random.default_rng(seed)
-        rays = [self._part_rays(group, rng) for group in part]
+        rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
         hits = self.engine.intersect(origin, dirs)
         ok = np.flatnonzero(hits.prim >= 0)
@@ -184,7 +193,7 @@ class Shooter:
         flux = np.stack([np.bincount(slot, en[:, c], minlength=nslot)[hit] for c in range(3)], 1)
         return hit, flux
 
-    def _part_rays(self, group, rng: np.random.Generator):
+    def _part_rays(self, group, unshot, rng: np.random.Generator):
         """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
         carries (W, normalised units).
 
@@ -192,11 +201,10 @@ class Shooter:
         power, so a patch that is half in shadow shoots from its lit half: the patch is
         the unit that is chosen, elements are what shoot. Each cube lays its n origins
         out by systematic sampling of that power (one random offset: the k-th origin in
-        the k-th n-quantile), in element order; the pool's random pixel order pairs them
-        with directions."""
+        the k-th n-quantile), in element order; a random pixel order pairs them with
+        directions (the pool's own, or a shuffle of the origins for fresh cubes)."""
         res, keys, cubes, total = group
-        elems, esides, seg = self._elements_of(keys)
-        flux = self.unshot[elems, esides] * self.mesh.area[elems, None]
+        elems, _, seg, flux = unshot
         w = luminance(flux)
         wsum = np.bincount(seg, w, minlength=len(keys))
         prob = w / wsum[seg]
@@ -236,8 +244,9 @@ class Shooter:
         e = np.take(elems, pick)
         uv = rng.random((2, len(e)), dtype=np.float32)
         pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
-        per_prob = np.divide(flux, prob[:, None], out=np.zeros_like(flux), where=prob[:, None] > 0)
-        energy = (np.take(per_prob, pick, axis=0) * ff.reshape(-1, 1)).astype(np.float32)
+        # flux / probability of the origin's element (only elements with power are picked)
+        scale = ff.reshape(-1) / np.take(prob, pick)
+        energy = (np.take(flux, pick, axis=0) * scale[:, None]).astype(np.float32)
         side = keys % 2
         cn = (self.patch_normal[keys // 2] * (1.0 - 2.0 * side)[:, None])[cube_of]  # (C, 3)
         t, s = orthonormal_frames(cn)
@@ -250,24 +259,29 @@ class Shooter:
 
     def _land(self, hit: np.ndarray, flux: np.ndarray) -> None:
         """Reflect the flux received by element sides ``hit`` (2·element + side)."""
-        e, sd = hit // 2, hit % 2
-        dl = self.rho[e] * flux / self.mesh.area[e, None]
-        self.L[e, sd] += dl
-        self.unshot[e, sd] += dl
-        self._unshot_w[e, sd] = luminance(self.unshot[e, sd]) * self.mesh.area[e]
+        e = hit // 2
+        area = self.mesh.area[e]
+        dl = self.rho[e] * flux / area[:, None]
+        # one flat index per element side: much faster than (element, side) pairs
+        self.L.reshape(-1, 3)[hit] += dl
+        unshot = self.unshot.reshape(-1, 3)
+        unshot[hit] += dl
+        self._unshot_w.reshape(-1)[hit] = luminance(unshot[hit]) * area
 
 
-def _parts(plan: list[tuple[int, int, int]], workers: int) -> list[list[tuple]]:
-    """Split a batch into ``workers`` parts of about equal rays for the worker threads.
+def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
+    """Split a batch into ``count`` parts of about equal rays for the worker threads.
     A part is a list of groups at one resolution each: (resolution, keys, cubes in this
     group, cubes of the key's whole shot); a shot of many cubes may span parts, each cube
     carrying 1/cubes of its shot."""
     cubes = sorted(((r, k, m) for k, m, r in plan for _ in range(m)), reverse=True)
     per = np.array([ray_count(r) for r, _, _ in cubes])
-    edge = np.cumsum(per) - per / 2  # each cube to the worker holding its middle
-    owner = np.minimum((edge * workers // per.sum()).astype(int), workers - 1)
+    # each cube to the part holding its middle; the first part a little smaller, so
+    # that it is usually done (and landed) while the last still casts
+    edge = np.cumsum(per) - per / 2 + FIRST_SHORTER * per.sum() / count
+    owner = np.minimum((edge * count // per.sum()).astype(int), count - 1)
     parts = []
-    for w in range(workers):
+    for w in range(count):
         mine = [c for c, o in zip(cubes, owner, strict=True) if o == w]
         groups = {}
         for r, k, m in mine:
