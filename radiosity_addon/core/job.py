@@ -319,7 +319,7 @@ class BakeJob:
         """Split elements where direct light, exact at their vertices, varies by more than
         the threshold; then close T-junctions. Returns (mesh, changed)."""
         st = self.settings
-        engine = make_engine(mesh.corners, st.threads)
+        engine = make_engine(mesh.corners, 1)  # called from the chunk workers
         try:
             rho, emit, _ = self._element_props(mesh)
             direct = DirectLight(
@@ -357,7 +357,9 @@ class BakeJob:
     def _set_mesh(self, mesh: ElementMesh) -> None:
         st = self.settings
         self.mesh = mesh
-        self.engine = make_engine(mesh.corners, st.threads)
+        # one thread per engine call: the job's own workers (chunks, shooting parts) are
+        # what run in parallel, each casting its own rays (no hand-off to a second pool)
+        self.engine = make_engine(mesh.corners, 1)
         rho, emit, flags = self._element_props(mesh)
         reflects = (flags & SceneInput.REFLECTS) > 0
         self.two_sided = (flags & SceneInput.TWO_SIDED) > 0
