@@ -29,6 +29,20 @@ def test_embree_hits_lie_on_the_triangle_they_name():
     assert np.allclose(p_bary, p_ray, atol=1e-5)
 
 
+def test_embree_misses_and_empty_batches():
+    """Escaping rays report no triangle, infinite distance and u = v = 0 (the gather
+    weights corners by u, v even on a miss), and a batch with no rays is no error."""
+    corners, o, d = scene_and_rays()
+    engine = EmbreeEngine(corners, threads=2)
+    out = np.full((len(o), 3), 5.0)  # far outside the unit box, pointing away
+    hits = engine.intersect(out, np.abs(d) + 0.1)
+    assert (hits.prim < 0).all() and np.isinf(hits.t).all()
+    assert (hits.u == 0).all() and (hits.v == 0).all()
+    empty = engine.intersect(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert len(empty.prim) == len(empty.t) == 0
+    assert len(engine.occluded(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))) == 0
+
+
 def test_blender_bvh_fallback_matches_embree():
     pytest.importorskip("bpy")  # mathutils ships inside the bpy module
     corners, o, d = scene_and_rays(200, seed=1)

@@ -154,13 +154,16 @@ def test_deterministic_for_a_seed():
     assert not np.array_equal(a, c)
 
 
-def test_same_bake_on_one_core_and_two():
+def test_same_bake_on_one_core_two_and_eight():
     """Work is split into the same chunks and parts whatever the thread count, each with
     its own generator, so a farm machine and a laptop bake the same colors."""
     sc = cornell_box(cuts=4)
-    one = bake(sc, BakeSettings(max_element_size=0.08, seed=5, threads=1)).corner_radiance
-    two = bake(sc, BakeSettings(max_element_size=0.08, seed=5, threads=2)).corner_radiance
+    one, two, eight = (
+        bake(sc, BakeSettings(max_element_size=0.08, seed=5, threads=t)).corner_radiance
+        for t in (1, 2, 8)
+    )
     np.testing.assert_allclose(one, two, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(one, eight, rtol=1e-6, atol=1e-9)
 
 
 def test_cancel_and_partial_preview():

@@ -79,7 +79,8 @@ def pixel_samples_batch(
     a, b = ab[..., 0], ab[..., 1]
     q = 1.0 + a * a + b * b
     ff = np.where(weighted, b, f32(1.0)) / (q * q)  # ΔA / π cancel in the normalisation
-    ff = ff / ff.sum(axis=1, keepdims=True)
+    ff = ff.astype(np.float64)
+    ff /= ff.sum(axis=1, keepdims=True)  # in float64: a closed scene keeps its energy
     dirs = (c0 + a[..., None] * ca + b[..., None] * cb) / np.sqrt(q)[..., None]
     if rng is not None:  # a random turn about the normal per cube
         phi = rng.random(cubes) * 2.0 * np.pi
@@ -88,10 +89,11 @@ def pixel_samples_batch(
         rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cs, sn, -sn, cs
         rot[:, 2, 2] = 1.0
         dirs = np.matmul(dirs, rot)
-    return dirs, ff.astype(np.float64)
+    return dirs, ff
 
 
 POOL_PIXELS = 1 << 17  # pixels kept per resolution in a pattern pool (2.6 MB)
+POOL_MAX_RAYS = POOL_PIXELS // 16  # bigger cubes are jittered afresh (a pool of ≥ 16 cubes)
 
 
 @lru_cache(maxsize=16)
@@ -101,17 +103,17 @@ def pattern_pool(resolution: int) -> tuple[np.ndarray, np.ndarray]:
 
     Shooting draws a cube from it and turns it by a random angle about the normal (in
     the frame it builds anyway), which is ~5× cheaper than jittering every pixel anew;
-    the random pixel order pairs each pixel with a random one of the origins, which are
-    laid out in stratified order over the shooter. Seeded by the resolution: the same
-    cubes in every run, so a bake stays deterministic."""
+    the origins, laid out in stratified order over the shooter, meet the pixels in this
+    random order from a random starting pixel. Seeded by the resolution: the same cubes
+    in every run, so a bake stays deterministic. For ray counts up to ``POOL_MAX_RAYS``
+    (16 cubes or more, at most ``POOL_PIXELS`` pixels)."""
     n = ray_count(resolution)
-    count = int(np.clip(POOL_PIXELS // n, 8, 64))
+    count = int(np.clip(POOL_PIXELS // n, 16, 64))
     rng = np.random.default_rng(resolution)
     dirs, ff = pixel_samples_batch(resolution, count, rng)
     order = rng.permuted(np.broadcast_to(np.arange(n), (count, n)), axis=1)
     dirs = np.take_along_axis(dirs, order[..., None], axis=1)
     ff = np.take_along_axis(ff, order, axis=1)
-    ff /= ff.sum(axis=1, keepdims=True)  # in float64: a closed scene keeps its energy
     dirs.flags.writeable = False
     ff.flags.writeable = False
     return dirs, ff

@@ -8,6 +8,7 @@ and float32 ray casting behave the same for a 1 mm and a 10 km scene.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -37,7 +38,7 @@ from .vertex import (
 )
 
 EPS = 1e-5  # ray offset, normalised units
-GATHER_WORKERS = 2  # chunks of the final gather in flight at once
+WORKERS = 2  # chunks (and shooting parts) in flight at once; more cores go to Embree
 REFINE_LIGHT_SAMPLES = 16
 ELEMENT_LIGHT_SAMPLES = 16
 ELEMENT_GATHER_RAYS = 32
@@ -319,7 +320,7 @@ class BakeJob:
         """Split elements where direct light, exact at their vertices, varies by more than
         the threshold; then close T-junctions. Returns (mesh, changed)."""
         st = self.settings
-        engine = make_engine(mesh.corners, 1)  # called from the chunk workers
+        engine = make_engine(mesh.corners, self._engine_threads())
         try:
             rho, emit, _ = self._element_props(mesh)
             direct = DirectLight(
@@ -357,9 +358,7 @@ class BakeJob:
     def _set_mesh(self, mesh: ElementMesh) -> None:
         st = self.settings
         self.mesh = mesh
-        # one thread per engine call: the job's own workers (chunks, shooting parts) are
-        # what run in parallel, each casting its own rays (no hand-off to a second pool)
-        self.engine = make_engine(mesh.corners, 1)
+        self.engine = make_engine(mesh.corners, self._engine_threads())
         rho, emit, flags = self._element_props(mesh)
         reflects = (flags & SceneInput.REFLECTS) > 0
         self.two_sided = (flags & SceneInput.TWO_SIDED) > 0
@@ -373,7 +372,7 @@ class BakeJob:
             st.hemicube_resolution,
             EPS,
             self.rng,
-            workers=1 if st.threads == 1 else GATHER_WORKERS,
+            workers=self._workers(),
         )
         self.emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit)
         self.direct = DirectLight(self.engine, self.emitters, self.scene.lights, EPS)
@@ -588,7 +587,7 @@ class BakeJob:
 
     def _in_chunks(self, n: int, chunk: int, work, start: float | None = None, span: float = 0):
         """Run ``work(slice, rng)`` over ``n`` items in chunks on worker threads, keeping
-        ``GATHER_WORKERS`` chunks in flight (a generator: yields as each one finishes).
+        ``WORKERS`` chunks in flight (a generator: yields as each one finishes).
 
         Numpy on one chunk overlaps Embree on the other (both release the GIL), which
         keeps both cores busy; a new chunk starts the moment one ends, so no core waits
@@ -596,7 +595,7 @@ class BakeJob:
         gives the same bake however the threads interleave."""
         starts = list(range(0, n, chunk))
         seeds = self.rng.integers(0, 2**63, size=len(starts))
-        workers = 1 if self.settings.threads == 1 else GATHER_WORKERS
+        workers = self._workers()
 
         def run(k: int) -> None:
             work(slice(starts[k], starts[k] + chunk), np.random.default_rng(seeds[k]))
@@ -616,6 +615,18 @@ class BakeJob:
                 if start is not None:
                     self.fraction = start + span * min(1.0, finished * chunk / max(n, 1))
                 yield
+
+    def _workers(self) -> int:
+        """Threads that build, cast and sum chunks or shooting parts side by side."""
+        return 1 if self._cores() == 1 else WORKERS
+
+    def _engine_threads(self) -> int:
+        """Threads per engine call: one on two cores (each worker casts its own rays, no
+        hand-off to a second pool); on more cores the rest of them."""
+        return max(1, self._cores() // self._workers())
+
+    def _cores(self) -> int:
+        return self.settings.threads or os.cpu_count() or 1
 
     def _sample_edges(self) -> np.ndarray:
         """Pairs of output samples joined by an edge of an input triangle."""

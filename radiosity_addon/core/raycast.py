@@ -60,7 +60,7 @@ class EmbreeEngine(RayEngine):
         self._count_lock = threading.Lock()
 
     def _map(self, fn, n: int):
-        k = -(-n // CHUNK)  # as many equal slices as CHUNK needs: no short straggler
+        k = max(1, -(-n // CHUNK))  # as many equal slices as CHUNK needs: no straggler
         edges = [n * i // k for i in range(k + 1)]
         slices = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
         if self._pool is None or len(slices) == 1:

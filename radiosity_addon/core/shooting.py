@@ -4,9 +4,9 @@ Quantities are outgoing *radiance* per element side, L = B / π (Lambertian), so
 shooting update ΔB_j += ρ_j ΔB_i F_ij A_i / A_j holds unchanged for L. Each element has a
 front (0) and a back (1) side; only two-sided elements ever light their back.
 Shots are batched: the patches with the largest unshot power ΔL·A are shot together in
-one ray batch, split into parts of ~32k rays that worker threads build, cast and sum on
-their own (numpy on one part overlaps Embree on the other: both release the GIL). Every
-part reads the unshot light before any of it lands, so the result is that of one batch.
+one ray batch (≥ 64k rays), split into two parts that worker threads build, cast and sum
+on their own (numpy on one part overlaps Embree on the other: both release the GIL). The
+unshot light is read before any of it lands, so the result is that of one batch.
 (Letting a whole batch fly while the next is chosen doubled the shots: the next choice
 cannot see what is about to land.)
 """
@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .geometry import luminance, orthonormal_frames, sample_triangles
-from .hemicube import pattern_pool, pixel_samples_batch, ray_count, resolution_levels
+from .hemicube import POOL_MAX_RAYS, pattern_pool, pixel_samples_batch, ray_count, resolution_levels
 from .mesh import ElementMesh
 from .raycast import RayEngine
 
@@ -26,7 +26,7 @@ MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this man
 BATCH_RAYS = 1 << 16
 MIN_RESOLUTION = 8
 PARTS = 2  # a batch is split into this many parts for the worker threads
-FIRST_SHORTER = 0.1  # the first part's share of rays is this much below 1 / PARTS
+FIRST_SHORTER = 0.1  # the first part holds (1 - this) / PARTS of the rays
 
 
 class Shooter:
@@ -110,13 +110,14 @@ class Shooter:
 
         Rays per shot follow the power shot, so every ray carries about the same energy:
         a patch holding a share ≥ 1/32 of the initial power casts up to 32 full
-        hemi-cubes, a weaker one a single cube of reduced resolution (≥ 8)."""
+        hemi-cubes, a weaker one a single cube of reduced resolution (≥ 8, or the full
+        resolution where that is lower)."""
         plan = self._plan()
         if not plan:
             return 0
         parts = _parts(plan, PARTS)  # not per worker: the same bake on any core count
         seeds = self.rng.integers(0, 2**63, size=len(parts))
-        if self._pool is None:
+        if self._pool is None and self.workers > 1:
             self._pool = ThreadPoolExecutor(self.workers)
         # what each shot sends is read before any of it is zeroed or lands
         shots = [[(g, self._unshot_of(g[1])) for g in part] for part in parts]
@@ -125,9 +126,14 @@ class Shooter:
         slot = 2 * elems + sides
         self.unshot.reshape(-1, 3)[slot] = 0.0
         self._unshot_w.reshape(-1)[slot] = 0.0
-        flying = [self._pool.submit(self._shoot_part, *a) for a in zip(shots, seeds, strict=True)]
-        for f in flying:  # in order, so that a seed gives the same sums; the first part
-            self._land(*f.result())  # is the smaller and lands while the next casts
+        work = list(zip(shots, seeds, strict=True))
+        if self.workers == 1:  # one core: part after part on this thread
+            for a in work:
+                self._land(*self._shoot_part(*a))
+        else:
+            flying = [self._pool.submit(self._shoot_part, *a) for a in work]
+            for f in flying:  # in order, so that a seed gives the same sums; the first part
+                self._land(*f.result())  # is the smaller and lands while the next casts
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
 
@@ -201,8 +207,9 @@ class Shooter:
         power, so a patch that is half in shadow shoots from its lit half: the patch is
         the unit that is chosen, elements are what shoot. Each cube lays its n origins
         out by systematic sampling of that power (one random offset: the k-th origin in
-        the k-th n-quantile), in element order; a random pixel order pairs them with
-        directions (the pool's own, or a shuffle of the origins for fresh cubes)."""
+        the k-th n-quantile), in element order, then pairs them with pixels at random (a
+        shuffle for fresh cubes; a random cyclic turn of the pool cube's own random pixel
+        order for pooled ones)."""
         res, keys, cubes, total = group
         elems, _, seg, flux = unshot
         w = luminance(flux)
@@ -218,8 +225,9 @@ class Shooter:
         at = np.arange(cl.sum()) - np.repeat(np.cumsum(cl) - cl, cl) + np.repeat(first[cube_of], cl)
         cdf = np.cumsum(prob)
         base = np.repeat(cdf[first] - prob[first], seg_len)  # cdf at each segment's start
-        cdf_in = cdf - base  # within its segment, ends at 1
-        cdf_in[first + seg_len - 1] = 1.0
+        cdf_in = cdf - base  # within its segment; divided by its own end to end at exactly
+        # 1, so that zero-power elements at a segment's end share that 1 and get no origin
+        cdf_in /= np.repeat(cdf_in[first + seg_len - 1], seg_len)
         n = ray_count(res)
         xi = rng.random(ncube)
         # systematic sampling: origins of cube c in element at[k] = floor(n·cdf + ξ) steps
@@ -230,12 +238,17 @@ class Shooter:
         prev[starts] = np.floor(xi).astype(np.int64)  # 0
         take = upto - prev
         pick = np.repeat(at, take)  # (ncube·n,) index into elems, cube after cube
-        if res == self.resolution:
+        if res == self.resolution or ray_count(res) > POOL_MAX_RAYS:
             # full cubes carry most of the power (a sunlit outside seen through a window):
-            # freshly jittered, as a small pool's fixed pixels alias on them
+            # freshly jittered, as a small pool's fixed pixels alias on them; so are big
+            # cubes, whose pool would be few cubes and much memory
             local, ff = pixel_samples_batch(res, ncube, rng)
             pick = rng.permuted(pick.reshape(ncube, n), axis=1).reshape(-1)
-        else:  # the weak tail: cubes from the pool (each turned below)
+        else:  # the weak tail: cubes from the pool (each turned below), each met by the
+            # origins at a random cyclic offset, so an origin's rank is paired with every
+            # pixel of the cube alike (not only with the pool's few fixed ones)
+            turn = (np.arange(n) + rng.integers(0, n, ncube)[:, None]) % n
+            pick = np.take_along_axis(pick.reshape(ncube, n), turn, axis=1).reshape(-1)
             pool_dirs, pool_ff = pattern_pool(res)
             pat = rng.integers(0, len(pool_dirs), ncube)
             local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)

@@ -341,7 +341,7 @@ class Gatherer:
             below[cast] = False
             row[below] = self.zero_row
         # what each ray sees: its row's corners weighted by where it hit; misses have
-        # u = v = 0 (the engine's promise) on a zero row
+        # u = v = 0 (the engine's promise) on the sky row, whose corners are zero
         corners = np.take(self.table, row, axis=0)  # (total, 3, 3)
         bary = np.empty((total, 3), np.float32)
         bary[:, 1], bary[:, 2] = u, v
