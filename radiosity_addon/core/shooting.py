@@ -58,6 +58,8 @@ class Shooter:
         np.add.at(pn, mesh.patch, mesh.normal * mesh.area[:, None])
         self.patch_normal = pn / np.maximum(np.linalg.norm(pn, axis=1, keepdims=True), 1e-30)
         self._normal32 = mesh.normal.astype(np.float32)
+        # radiance an element side gains per unit flux received: ρ / A
+        self._gain = (reflectance / np.maximum(mesh.area, 1e-30)[:, None])[:, None, :]
         self._corners32 = mesh.corners.astype(np.float32)
         self.unshot = np.zeros((e, 2, 3))  # per element side; patches pick, elements shoot
         self._unshot_w = np.zeros((e, 2))  # its luminance power, kept up to date
@@ -129,11 +131,11 @@ class Shooter:
         work = list(zip(shots, seeds, strict=True))
         if self.workers == 1:  # one core: part after part on this thread
             for a in work:
-                self._land(*self._shoot_part(*a))
+                self._land(self._shoot_part(*a))
         else:
             flying = [self._pool.submit(self._shoot_part, *a) for a in work]
             for f in flying:  # in order, so that a seed gives the same sums; the first part
-                self._land(*f.result())  # is the smaller and lands while the next casts
+                self._land(f.result())  # is the smaller and lands while the next casts
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
 
@@ -179,9 +181,9 @@ class Shooter:
         flux = self.unshot.reshape(-1, 3)[2 * elems + esides] * self.mesh.area[elems, None]
         return elems, esides, seg, flux
 
-    def _shoot_part(self, part, seed) -> tuple[np.ndarray, np.ndarray]:
+    def _shoot_part(self, part, seed) -> np.ndarray:
         """Cast one part of a batch on the calling worker thread and sum the flux each
-        element side receives: (hit slots 2·element + side, (K, 3) flux)."""
+        element side receives: (E, 2, 3)."""
         rng = np.random.default_rng(seed)
         rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
@@ -193,11 +195,10 @@ class Shooter:
         good = ~side | np.take(self.two_sided, j)
         slot = (2 * j + side)[good]
         en = np.take(energy, ok[good], axis=0)
-        # energy per element side (bincount: no sort), then only the sides hit
+        # RGB energy per element side in one bincount over (slot, channel): no sort
         nslot = 2 * len(self.mesh)
-        hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
-        flux = np.stack([np.bincount(slot, en[:, c], minlength=nslot)[hit] for c in range(3)], 1)
-        return hit, flux
+        rgb = (3 * slot[:, None] + np.arange(3)).reshape(-1)
+        return np.bincount(rgb, en.reshape(-1), minlength=3 * nslot).reshape(-1, 2, 3)
 
     def _part_rays(self, group, unshot, rng: np.random.Generator):
         """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
@@ -270,16 +271,13 @@ class Shooter:
         origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
         return origin, world, energy
 
-    def _land(self, hit: np.ndarray, flux: np.ndarray) -> None:
-        """Reflect the flux received by element sides ``hit`` (2·element + side)."""
-        e = hit // 2
-        area = self.mesh.area[e]
-        dl = self.rho[e] * flux / area[:, None]
-        # one flat index per element side: much faster than (element, side) pairs
-        self.L.reshape(-1, 3)[hit] += dl
-        unshot = self.unshot.reshape(-1, 3)
-        unshot[hit] += dl
-        self._unshot_w.reshape(-1)[hit] = luminance(unshot[hit]) * area
+    def _land(self, flux: np.ndarray) -> None:
+        """Reflect the flux (E, 2, 3) received by the element sides: dense arrays, as a
+        part reaches a good share of them (faster than indexing those it hit)."""
+        dl = flux * self._gain
+        self.L += dl
+        self.unshot += dl
+        self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
 
 
 def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:

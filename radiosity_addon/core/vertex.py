@@ -398,14 +398,16 @@ class Gatherer:
             for ch in range(3):
                 emitted[:, ch] = np.bincount(k // count, contrib[:, ch], minlength=m)
             emitted /= count
+        for k, _ in exact:  # those rays' interpolated value is replaced: weigh it 0
+            bary[k] = 0.0
         # the mean over each point's rays as one (1 × 3·count) @ (3·count × 3) product
         mean = np.matmul(bary.reshape(m, 1, 3 * count), corners.reshape(m, 3 * count, 3))
         mean = mean[:, 0].astype(float)
-        for k, val in exact:  # swap those rays' interpolated value for the exact one
-            delta = val - np.einsum("ik,ikc->ic", bary[k], corners[k])
+        for k, val in exact:
             for ch in range(3):
-                mean[:, ch] += np.bincount(k // count, delta[:, ch], minlength=m)
+                mean[:, ch] += np.bincount(k // count, val[:, ch], minlength=m)
         mean /= count
+        np.maximum(mean, 0.0, out=mean)  # 1 - u - v can round a hair below 0
         if self.sky.any():  # rays that escaped; not those below the surface, never cast
             escaped = row == self.sky_row
             mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
