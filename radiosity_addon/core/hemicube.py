@@ -92,8 +92,8 @@ def pixel_samples_batch(
     return dirs, ff
 
 
-POOL_PIXELS = 1 << 17  # pixels kept per resolution in a pattern pool (2.6 MB)
-POOL_MAX_RAYS = POOL_PIXELS // 16  # bigger cubes are jittered afresh (a pool of ≥ 16 cubes)
+POOL_CUBES = 16  # cubes per pool (built once per process: ≈ 25 ms for every level)
+POOL_MAX_RAYS = 8192  # bigger cubes are jittered afresh
 
 
 @lru_cache(maxsize=16)
@@ -106,9 +106,9 @@ def pattern_pool(resolution: int) -> tuple[np.ndarray, np.ndarray]:
     the origins, laid out in stratified order over the shooter, meet the pixels in this
     random order from a random starting pixel. Seeded by the resolution: the same cubes
     in every run, so a bake stays deterministic. For ray counts up to ``POOL_MAX_RAYS``
-    (16 cubes or more, at most ``POOL_PIXELS`` pixels)."""
+    (``POOL_CUBES`` cubes: at most 2.6 MB)."""
     n = ray_count(resolution)
-    count = int(np.clip(POOL_PIXELS // n, 16, 64))
+    count = POOL_CUBES
     rng = np.random.default_rng(resolution)
     dirs, ff = pixel_samples_batch(resolution, count, rng)
     order = rng.permuted(np.broadcast_to(np.arange(n), (count, n)), axis=1)

@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .geometry import luminance, orthonormal_frames, sample_triangles
+from .geometry import luminance, orthonormal_frames
 from .hemicube import POOL_MAX_RAYS, pattern_pool, pixel_samples_batch, ray_count, resolution_levels
 from .mesh import ElementMesh
 from .raycast import RayEngine
@@ -60,9 +60,11 @@ class Shooter:
         self._normal32 = mesh.normal.astype(np.float32)
         # radiance an element side gains per unit flux received: ρ / A
         self._gain = (reflectance / np.maximum(mesh.area, 1e-30)[:, None])[:, None, :]
-        self._corners32 = mesh.corners.astype(np.float32)
+        c = mesh.corners
+        self._axes32 = np.stack([c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], 1).astype(
+            np.float32
+        )
         self.unshot = np.zeros((e, 2, 3))  # per element side; patches pick, elements shoot
-        self._unshot_w = np.zeros((e, 2))  # its luminance power, kept up to date
         order = np.argsort(mesh.patch, kind="stable")
         self._order = order
         self._start = np.searchsorted(mesh.patch[order], np.arange(npatch + 1))
@@ -86,16 +88,16 @@ class Shooter:
         if keep:
             self.L += side_radiance
         self.unshot += side_radiance
-        self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
         self.initial_power = self.unshot_power()
 
     # -- state -------------------------------------------------------------------------
     def unshot_power(self) -> float:
-        return float(self._unshot_w.sum())
+        """Σ luminance(ΔL)·A over element sides (luminance is linear: one sum first)."""
+        return float(luminance(np.einsum("esc,e->c", self.unshot, self.mesh.area)))
 
     def patch_power(self) -> np.ndarray:
         """(P, 2) unshot power ΔL·A of each patch side."""
-        w = self._unshot_w
+        w = luminance(self.unshot) * self.mesh.area[:, None]
         np_ = len(self.patch_area)
         return np.stack([np.bincount(self.mesh.patch, w[:, s], minlength=np_) for s in range(2)], 1)
 
@@ -127,7 +129,6 @@ class Shooter:
         elems, sides, _ = self._elements_of(keys)
         slot = 2 * elems + sides
         self.unshot.reshape(-1, 3)[slot] = 0.0
-        self._unshot_w.reshape(-1)[slot] = 0.0
         work = list(zip(shots, seeds, strict=True))
         if self.workers == 1:  # one core: part after part on this thread
             for a in work:
@@ -198,7 +199,8 @@ class Shooter:
         # RGB energy per element side in one bincount over (slot, channel): no sort
         nslot = 2 * len(self.mesh)
         rgb = (3 * slot[:, None] + np.arange(3)).reshape(-1)
-        return np.bincount(rgb, en.reshape(-1), minlength=3 * nslot).reshape(-1, 2, 3)
+        flux = np.bincount(rgb, en.reshape(-1), minlength=3 * nslot)
+        return flux.astype(np.float64, copy=False).reshape(-1, 2, 3)  # (int if nothing hit)
 
     def _part_rays(self, group, unshot, rng: np.random.Generator):
         """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
@@ -257,7 +259,11 @@ class Shooter:
         ff = ff / total[cube_of, None]
         e = np.take(elems, pick)
         uv = rng.random((2, len(e)), dtype=np.float32)
-        pts = sample_triangles(np.take(self._corners32, e, axis=0), uv[0], uv[1])
+        # uniform points: (u, v) folded into the triangle, on corner 0 + the two edges
+        fold = uv[0] + uv[1] > 1.0
+        uv[:, fold] = 1.0 - uv[:, fold]
+        axes = np.take(self._axes32, e, axis=0)
+        pts = axes[:, 0] + uv[0][:, None] * axes[:, 1] + uv[1][:, None] * axes[:, 2]
         # flux / probability of the origin's element (only elements with power are picked)
         scale = ff.reshape(-1) / np.take(prob, pick)
         energy = (np.take(flux, pick, axis=0) * scale[:, None]).astype(np.float32)
@@ -274,10 +280,9 @@ class Shooter:
     def _land(self, flux: np.ndarray) -> None:
         """Reflect the flux (E, 2, 3) received by the element sides: dense arrays, as a
         part reaches a good share of them (faster than indexing those it hit)."""
-        dl = flux * self._gain
+        dl = np.multiply(flux, self._gain, out=flux)
         self.L += dl
         self.unshot += dl
-        self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
 
 
 def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
