@@ -70,6 +70,7 @@ class Shooter:
         self._start = np.searchsorted(mesh.patch[order], np.arange(npatch + 1))
         self.shots = 0
         self.initial_power = 0.0
+        self._power: float | None = 0.0  # unshot_power(), None when it must be summed again
         self._pool: ThreadPoolExecutor | None = None  # workers that build, cast and sum parts
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
         self.overall_reflectance = 1.0 / (1.0 - np.clip(rho_area, 0.0, 0.999))
@@ -88,12 +89,15 @@ class Shooter:
         if keep:
             self.L += side_radiance
         self.unshot += side_radiance
+        self._power = None
         self.initial_power = self.unshot_power()
 
     # -- state -------------------------------------------------------------------------
     def unshot_power(self) -> float:
         """Σ luminance(ΔL)·A over element sides (luminance is linear: one sum first)."""
-        return float(luminance(np.einsum("esc,e->c", self.unshot, self.mesh.area)))
+        if self._power is None:  # the pipeline asks several times between batches
+            self._power = float(luminance(np.einsum("esc,e->c", self.unshot, self.mesh.area)))
+        return self._power
 
     def patch_power(self) -> np.ndarray:
         """(P, 2) unshot power ΔL·A of each patch side."""
@@ -137,6 +141,7 @@ class Shooter:
             flying = [self._pool.submit(self._shoot_part, *a) for a in work]
             for f in flying:  # in order, so that a seed gives the same sums; the first part
                 self._land(f.result())  # is the smaller and lands while the next casts
+        self._power = None
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
 
@@ -150,22 +155,21 @@ class Shooter:
         flat = self.patch_power().reshape(-1)
         if not flat.size or flat.max() <= 0:
             return []
-        order = np.argsort(-flat)
-        ref = max(self.initial_power, flat[order[0]])
-        plan, rays = [], 0
-        for k in order:
-            if flat[k] <= 0 or (plan and rays >= BATCH_RAYS):
-                break
-            share = MAX_HEMICUBES * flat[k] / ref
-            if share >= 1.0:
-                m, res = int(min(np.ceil(share), MAX_HEMICUBES)), self.resolution
-            else:
-                m = 1
-                want = self.resolution * np.sqrt(share)  # rays ∝ power shot
-                res = int(self._levels[np.abs(np.log(self._levels / want)).argmin()])
-            plan.append((int(k), m, res))
-            rays += m * ray_count(res)
-        return plan
+        order = np.argsort(-flat, kind="stable")
+        order = order[flat[order] > 0]
+        power = flat[order]
+        share = MAX_HEMICUBES * power / max(self.initial_power, power[0])
+        full = share >= 1.0
+        cubes = np.where(full, np.minimum(np.ceil(share), MAX_HEMICUBES), 1).astype(int)
+        want = self.resolution * np.sqrt(share)  # rays ∝ power shot
+        near = np.abs(np.log(self._levels[None, :] / want[:, None])).argmin(axis=1)
+        res = np.where(full, self.resolution, self._levels[near])
+        rays = cubes * np.array([ray_count(r) for r in self._levels])[near]
+        rays[full] = cubes[full] * ray_count(self.resolution)
+        # shots while the batch holds fewer than BATCH_RAYS rays (at least one)
+        take = min(len(order), 1 + int(np.searchsorted(np.cumsum(rays), BATCH_RAYS)))
+        return [(int(k), int(m), int(r)) for k, m, r in zip(
+            order[:take], cubes[:take], res[:take], strict=True)]
 
     def _elements_of(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Elements of patch sides ``keys``, their sides, and the index of their key."""
