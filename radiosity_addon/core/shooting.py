@@ -71,6 +71,7 @@ class Shooter:
         self.shots = 0
         self.initial_power = 0.0
         self._power: float | None = 0.0  # unshot_power(), None when it must be summed again
+        self._unshot_w = np.zeros((e, 2))  # luminance power ΔL·A of each side, kept current
         self._pool: ThreadPoolExecutor | None = None  # workers that build, cast and sum parts
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
         self.overall_reflectance = 1.0 / (1.0 - np.clip(rho_area, 0.0, 0.999))
@@ -89,19 +90,20 @@ class Shooter:
         if keep:
             self.L += side_radiance
         self.unshot += side_radiance
+        self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
         self._power = None
         self.initial_power = self.unshot_power()
 
     # -- state -------------------------------------------------------------------------
     def unshot_power(self) -> float:
-        """Σ luminance(ΔL)·A over element sides (luminance is linear: one sum first)."""
+        """Σ luminance(ΔL)·A over element sides."""
         if self._power is None:  # the pipeline asks several times between batches
-            self._power = float(luminance(np.einsum("esc,e->c", self.unshot, self.mesh.area)))
+            self._power = float(self._unshot_w.sum())
         return self._power
 
     def patch_power(self) -> np.ndarray:
         """(P, 2) unshot power ΔL·A of each patch side."""
-        w = luminance(self.unshot) * self.mesh.area[:, None]
+        w = self._unshot_w
         np_ = len(self.patch_area)
         return np.stack([np.bincount(self.mesh.patch, w[:, s], minlength=np_) for s in range(2)], 1)
 
@@ -133,14 +135,15 @@ class Shooter:
         elems, sides, _ = self._elements_of(keys)
         slot = 2 * elems + sides
         self.unshot.reshape(-1, 3)[slot] = 0.0
+        self._unshot_w.reshape(-1)[slot] = 0.0
         work = list(zip(shots, seeds, strict=True))
         if self.workers == 1:  # one core: part after part on this thread
             for a in work:
-                self._land(self._shoot_part(*a))
+                self._land(*self._shoot_part(*a))
         else:
             flying = [self._pool.submit(self._shoot_part, *a) for a in work]
             for f in flying:  # in order, so that a seed gives the same sums; the first part
-                self._land(f.result())  # is the smaller and lands while the next casts
+                self._land(*f.result())  # is the smaller and lands while the next casts
         self._power = None
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
@@ -186,9 +189,10 @@ class Shooter:
         flux = self.unshot.reshape(-1, 3)[2 * elems + esides] * self.mesh.area[elems, None]
         return elems, esides, seg, flux
 
-    def _shoot_part(self, part, seed) -> np.ndarray:
+    def _shoot_part(self, part, seed):
         """Cast one part of a batch on the calling worker thread and sum the flux each
-        element side receives: (E, 2, 3)."""
+        element side receives: (slots hit, their (K, 3) flux), or on a mesh with fewer
+        element sides than a batch has rays, (None, all sides' (E, 2, 3) flux)."""
         rng = np.random.default_rng(seed)
         rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
@@ -204,7 +208,11 @@ class Shooter:
         nslot = 2 * len(self.mesh)
         rgb = (3 * slot[:, None] + np.arange(3)).reshape(-1)
         flux = np.bincount(rgb, en.reshape(-1), minlength=3 * nslot)
-        return flux.astype(np.float64, copy=False).reshape(-1, 2, 3)  # (int if nothing hit)
+        flux = flux.astype(np.float64, copy=False).reshape(-1, 3)  # (int if nothing hit)
+        if nslot <= BATCH_RAYS:  # a part reaches a good share of all sides
+            return None, flux.reshape(-1, 2, 3)
+        hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
+        return hit, flux[hit]
 
     def _part_rays(self, group, unshot, rng: np.random.Generator):
         """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
@@ -281,12 +289,23 @@ class Shooter:
         origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
         return origin, world, energy
 
-    def _land(self, flux: np.ndarray) -> None:
-        """Reflect the flux (E, 2, 3) received by the element sides: dense arrays, as a
-        part reaches a good share of them (faster than indexing those it hit)."""
-        dl = np.multiply(flux, self._gain, out=flux)
-        self.L += dl
-        self.unshot += dl
+    def _land(self, hit: np.ndarray | None, flux: np.ndarray) -> None:
+        """Reflect the flux received by element sides ``hit`` (2·element + side), or by
+        all of them (``hit`` None, flux (E, 2, 3)): dense adds where a part reaches many
+        sides, indexing only those hit where they are few of many (a large mesh)."""
+        area = self.mesh.area
+        if hit is None:
+            dl = np.multiply(flux, self._gain, out=flux)
+            self.L += dl
+            self.unshot += dl
+            self._unshot_w = luminance(self.unshot) * area[:, None]
+            return
+        e = hit // 2
+        dl = flux * self._gain.reshape(-1, 3)[e]
+        self.L.reshape(-1, 3)[hit] += dl
+        unshot = self.unshot.reshape(-1, 3)
+        unshot[hit] += dl
+        self._unshot_w.reshape(-1)[hit] = luminance(unshot[hit]) * area[e]
 
 
 def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
