@@ -5,6 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def sum_rows(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """(n, C) float64 sums of the rows of ``values`` (K, C) that share each index in
+    [0, n): one bincount over (index, column) pairs instead of one per column (the same
+    sums, in the same order)."""
+    values = np.asarray(values)
+    c = values.shape[1]
+    key = (np.asarray(index)[:, None] * c + np.arange(c)).reshape(-1)
+    out = np.bincount(key, values.reshape(-1), minlength=n * c)
+    return out.astype(np.float64, copy=False).reshape(n, c)  # int when nothing to sum
+
+
 def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``np.unique(a, axis=0, return_index=True, return_inverse=True)`` for integer rows.
 

@@ -16,8 +16,9 @@ from functools import lru_cache
 import numpy as np
 
 
-def ray_count(resolution: int) -> int:
-    """Rays one hemi-cube casts: R² on top and 4 · R · R/2 on the sides."""
+def ray_count(resolution):
+    """Rays one hemi-cube casts: R² on top and 4 · R · R/2 on the sides (elementwise on
+    an integer array)."""
     half = resolution // 2
     return resolution * resolution + 4 * resolution * half
 
@@ -108,10 +109,9 @@ def pattern_pool(resolution: int) -> tuple[np.ndarray, np.ndarray]:
     in every run, so a bake stays deterministic. For ray counts up to ``POOL_MAX_RAYS``
     (``POOL_CUBES`` cubes: at most 2.6 MB)."""
     n = ray_count(resolution)
-    count = POOL_CUBES
     rng = np.random.default_rng(resolution)
-    dirs, ff = pixel_samples_batch(resolution, count, rng)
-    order = rng.permuted(np.broadcast_to(np.arange(n), (count, n)), axis=1)
+    dirs, ff = pixel_samples_batch(resolution, POOL_CUBES, rng)
+    order = rng.permuted(np.broadcast_to(np.arange(n), (POOL_CUBES, n)), axis=1)
     dirs = np.take_along_axis(dirs, order[..., None], axis=1)
     ff = np.take_along_axis(ff, order, axis=1)
     dirs.flags.writeable = False

@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .arrays import sum_rows
 from .geometry import luminance, orthonormal_frames
 from .hemicube import POOL_MAX_RAYS, pattern_pool, pixel_samples_batch, ray_count, resolution_levels
 from .mesh import ElementMesh
@@ -131,11 +132,11 @@ class Shooter:
             self._pool = ThreadPoolExecutor(self.workers)
         # what each shot sends is read before any of it is zeroed or lands
         shots = [[(g, self._unshot_of(g[1])) for g in part] for part in parts]
-        keys = np.array([k for k, _, _ in plan])
-        elems, sides, _ = self._elements_of(keys)
-        slot = 2 * elems + sides
-        self.unshot.reshape(-1, 3)[slot] = 0.0
-        self._unshot_w.reshape(-1)[slot] = 0.0
+        for part in shots:  # then zeroed: every element of every chosen patch side
+            for _, (elems, esides, _, _) in part:
+                slot = 2 * elems + esides
+                self.unshot.reshape(-1, 3)[slot] = 0.0
+                self._unshot_w.reshape(-1)[slot] = 0.0
         work = list(zip(shots, seeds, strict=True))
         if self.workers == 1:  # one core: part after part on this thread
             for a in work:
@@ -167,8 +168,7 @@ class Shooter:
         want = self.resolution * np.sqrt(share)  # rays ∝ power shot
         near = np.abs(np.log(self._levels[None, :] / want[:, None])).argmin(axis=1)
         res = np.where(full, self.resolution, self._levels[near])
-        rays = cubes * np.array([ray_count(r) for r in self._levels])[near]
-        rays[full] = cubes[full] * ray_count(self.resolution)
+        rays = cubes * ray_count(res)
         # shots while the batch holds fewer than BATCH_RAYS rays (at least one)
         take = min(len(order), 1 + int(np.searchsorted(np.cumsum(rays), BATCH_RAYS)))
         return [(int(k), int(m), int(r)) for k, m, r in zip(
@@ -204,11 +204,9 @@ class Shooter:
         good = ~side | np.take(self.two_sided, j)
         slot = (2 * j + side)[good]
         en = np.take(energy, ok[good], axis=0)
-        # RGB energy per element side in one bincount over (slot, channel): no sort
+        # RGB energy per element side (one bincount: no sort)
         nslot = 2 * len(self.mesh)
-        rgb = (3 * slot[:, None] + np.arange(3)).reshape(-1)
-        flux = np.bincount(rgb, en.reshape(-1), minlength=3 * nslot)
-        flux = flux.astype(np.float64, copy=False).reshape(-1, 3)  # (int if nothing hit)
+        flux = sum_rows(slot, en, nslot)
         if nslot <= BATCH_RAYS:  # a part reaches a good share of all sides
             return None, flux.reshape(-1, 2, 3)
         hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
@@ -226,7 +224,7 @@ class Shooter:
         shuffle for fresh cubes; a random cyclic turn of the pool cube's own random pixel
         order for pooled ones)."""
         res, keys, cubes, total = group
-        elems, _, seg, flux = unshot
+        elems, _, seg, flux = unshot  # see _unshot_of
         w = luminance(flux)
         wsum = np.bincount(seg, w, minlength=len(keys))
         prob = w / wsum[seg]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import unique_rows
+from .arrays import sum_rows, unique_rows
 from .direct import DirectLight
 from .geometry import luminance, normalize, orthonormal_frames
 from .mesh import QUANT, ElementMesh
@@ -142,10 +142,7 @@ def vertex_average(
     vid = mesh.tris.reshape(-1)
     w = np.repeat(mesh.area if weight is None else mesh.area * weight, 3)
     flat = values.reshape(len(mesh), -1)
-    out = np.stack(
-        [np.bincount(vid, w * np.repeat(flat[:, c], 3), minlength=n) for c in range(flat.shape[1])],
-        axis=1,
-    )
+    out = sum_rows(vid, w[:, None] * np.repeat(flat, 3, axis=0), n)
     wsum = np.bincount(vid, w, minlength=n)
     return (out / np.maximum(wsum, 1e-30)[:, None]).reshape((n,) + values.shape[1:])
 
@@ -171,9 +168,7 @@ def fill_hidden(mesh: ElementMesh, values: np.ndarray, hidden: np.ndarray) -> np
     flat = out.reshape(n, -1)
     cnt = np.bincount(a[src], minlength=n)
     new = cnt > 0
-    acc = np.stack(
-        [np.bincount(a[src], flat[b[src], c], minlength=n) for c in range(flat.shape[1])], 1
-    )
+    acc = sum_rows(a[src], flat[b[src]], n)
     flat[new] = acc[new] / cnt[new, None]
     return out
 
@@ -276,15 +271,6 @@ class Gatherer:
         if contact is not None:
             self.contact_row[: 2 * e] = contact.reshape(-1)
             self.contact_row[self.zero_row] = False
-
-    def radiance(
-        self, p, n, ng, rho, emission, gather: int, light_samples: int, rng: np.random.Generator
-    ) -> np.ndarray:
-        """Outgoing radiance at points: emission + ρ (direct / π + gathered)."""
-        if len(p) == 0:
-            return np.zeros((0, 3))
-        direct, indirect, _, _ = self.parts(p, n, ng, gather, light_samples, rng)
-        return emission + rho * (direct + indirect)
 
     def parts(
         self, p, n, ng, gather: int, light_samples: int, rng: np.random.Generator, nested=False
@@ -394,18 +380,14 @@ class Gatherer:
             wgt = self.direct.mis_weight_for_gather(
                 jk, dist[k].astype(float), cos_r, -cosh[k].astype(float), light_samples, count
             )
-            contrib = self.emission[jk] * wgt[:, None]
-            for ch in range(3):
-                emitted[:, ch] = np.bincount(k // count, contrib[:, ch], minlength=m)
-            emitted /= count
+            emitted = sum_rows(k // count, self.emission[jk] * wgt[:, None], m) / count
         for k, _ in exact:  # those rays' interpolated value is replaced: weigh it 0
             bary[k] = 0.0
         # the mean over each point's rays as one (1 × 3·count) @ (3·count × 3) product
         mean = np.matmul(bary.reshape(m, 1, 3 * count), corners.reshape(m, 3 * count, 3))
         mean = mean[:, 0].astype(float)
         for k, val in exact:
-            for ch in range(3):
-                mean[:, ch] += np.bincount(k // count, val[:, ch], minlength=m)
+            mean += sum_rows(k // count, val, m)
         mean /= count
         np.maximum(mean, 0.0, out=mean)  # 1 - u - v can round a hair below 0
         if self.sky.any():  # rays that escaped; not those below the surface, never cast
