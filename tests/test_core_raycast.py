@@ -29,6 +29,17 @@ def test_embree_hits_lie_on_the_triangle_they_name():
     assert np.allclose(p_bary, p_ray, atol=1e-5)
 
 
+def test_first_hit_names_the_triangle_intersect_finds():
+    """The ids-only query (shooting) agrees with the full one, misses included, on both
+    engines."""
+    corners, o, d = scene_and_rays(seed=2)
+    engine = EmbreeEngine(corners, threads=2)
+    prim = engine.first_hit(o, d)
+    assert (prim < 0).any() and (prim >= 0).mean() > 0.6
+    assert np.array_equal(prim, engine.intersect(o, d).prim)
+    assert len(engine.first_hit(np.zeros((0, 3)), np.zeros((0, 3)))) == 0
+
+
 def test_embree_misses_and_empty_batches():
     """Escaping rays report no triangle, infinite distance and u = v = 0 (the gather
     weights corners by u, v even on a miss), and a batch with no rays is no error."""
@@ -54,4 +65,5 @@ def test_blender_bvh_fallback_matches_embree():
     tfar = np.where(np.isfinite(a.t), a.t * 0.5, 10.0)
     assert np.array_equal(EmbreeEngine(corners).occluded(o, d, tfar),
                           BVHEngine(corners).occluded(o, d, tfar))
+    assert (b.prim == BVHEngine(corners).first_hit(o, d)).all()
     assert make_engine(corners, prefer="bvh").name == "mathutils-bvh"

@@ -196,9 +196,9 @@ class Shooter:
         rng = np.random.default_rng(seed)
         rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
-        hits = self.engine.intersect(origin, dirs)
-        ok = np.flatnonzero(hits.prim >= 0)
-        j = np.take(hits.prim, ok)
+        prim = self.engine.first_hit(origin, dirs)
+        ok = np.flatnonzero(prim >= 0)
+        j = np.take(prim, ok)
         cosh = np.einsum("ij,ij->i", np.take(dirs, ok, axis=0), np.take(self._normal32, j, axis=0))
         side = cosh > 0
         good = ~side | np.take(self.two_sided, j)
