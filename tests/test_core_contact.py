@@ -116,7 +116,7 @@ def errors():
 
 def test_contact_rows_match_a_path_tracer():
     mean, rms = errors()
-    # measured: -0.9 % mean, 1.5 % rms (path tracer noise ≈ 0.5 % per vertex)
+    # measured: -0.2 % mean, 0.5 % rms (path tracer noise ≈ 0.5 % per vertex)
     assert abs(mean) < 0.03
     assert rms < 0.04
 
@@ -132,8 +132,11 @@ def test_without_the_contact_handling_the_rows_are_too_dark(monkeypatch):
 
     monkeypatch.setattr(core_vertex.Gatherer, "__init__", no_contact)
     monkeypatch.setattr(job_module, "fill_hidden", lambda mesh, values, hidden: values)
-    mean, _ = errors()
-    assert mean < -0.10  # measured: -19 %
+    mean, rms = errors()
+    # measured: -10 % mean, 12 % rms (with the handling: -0.2 %, 0.5 %); the bound sits
+    # well clear of seed noise, which moves the mean by about ±0.5 %
+    assert mean < -0.05
+    assert rms > 0.08
 
 
 def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():

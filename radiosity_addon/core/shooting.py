@@ -27,7 +27,6 @@ MAX_HEMICUBES = 32  # a patch holding all the unshot power is shot with this man
 BATCH_RAYS = 1 << 16
 MIN_RESOLUTION = 8
 PARTS = 2  # a batch is split into this many parts for the worker threads
-FIRST_SHORTER = 0.1  # the first part holds (1 - this) / PARTS of the rays
 
 
 class Shooter:
@@ -143,8 +142,8 @@ class Shooter:
                 self._land(*self._shoot_part(*a))
         else:
             flying = [self._pool.submit(self._shoot_part, *a) for a in work]
-            for f in flying:  # in order, so that a seed gives the same sums; the first part
-                self._land(*f.result())  # is the smaller and lands while the next casts
+            for f in flying:  # in order, so that a seed gives the same sums (a part is
+                self._land(*f.result())  # reflected on its worker: landing is a few adds)
         self._power = None
         self.shots += len(plan)
         return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
@@ -192,7 +191,8 @@ class Shooter:
     def _shoot_part(self, part, seed):
         """Cast one part of a batch on the calling worker thread and sum the flux each
         element side receives: (slots hit, their (K, 3) flux), or on a mesh with fewer
-        element sides than a batch has rays, (None, all sides' (E, 2, 3) flux)."""
+        element sides than a batch has rays, (None, (all sides' (E, 2, 3) reflected
+        radiance gained, its power))."""
         rng = np.random.default_rng(seed)
         rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
@@ -208,7 +208,9 @@ class Shooter:
         nslot = 2 * len(self.mesh)
         flux = sum_rows(slot, en, nslot)
         if nslot <= BATCH_RAYS:  # a part reaches a good share of all sides
-            return None, flux.reshape(-1, 2, 3)
+            # reflected here, on the worker, with the power it adds: landing is two adds
+            dl = np.multiply(flux.reshape(-1, 2, 3), self._gain)
+            return None, (dl, luminance(dl) * self.mesh.area[:, None])
         hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
         return hit, flux[hit]
 
@@ -260,23 +262,27 @@ class Shooter:
         else:  # the weak tail: cubes from the pool (each turned below), each met by the
             # origins at a random cyclic offset, so an origin's rank is paired with every
             # pixel of the cube alike (not only with the pool's few fixed ones)
-            turn = (np.arange(n) + rng.integers(0, n, ncube)[:, None]) % n
-            pick = np.take_along_axis(pick.reshape(ncube, n), turn, axis=1).reshape(-1)
+            turn = np.arange(n) + rng.integers(0, n, ncube)[:, None]  # (k + offset) mod n
+            turn = np.where(turn >= n, turn - n, turn) + (n * np.arange(ncube))[:, None]
+            pick = np.take(pick, turn.reshape(-1))
             pool_dirs, pool_ff = pattern_pool(res)
             pat = rng.integers(0, len(pool_dirs), ncube)
             local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)
             ff = np.take(pool_ff, pat, axis=0)
-        ff = ff / total[cube_of, None]
         e = np.take(elems, pick)
         uv = rng.random((2, len(e)), dtype=np.float32)
-        # uniform points: (u, v) folded into the triangle, on corner 0 + the two edges
+        # uniform points: (u, v) folded into the triangle, on corner 0 + the two edges,
+        # as weights (1, u, v) of the rows of the corner + edges table
         fold = uv[0] + uv[1] > 1.0
-        uv[:, fold] = 1.0 - uv[:, fold]
-        axes = np.take(self._axes32, e, axis=0)
-        pts = axes[:, 0] + uv[0][:, None] * axes[:, 1] + uv[1][:, None] * axes[:, 2]
-        # flux / probability of the origin's element (only elements with power are picked)
-        scale = ff.reshape(-1) / np.take(prob, pick)
-        energy = (np.take(flux, pick, axis=0) * scale[:, None]).astype(np.float32)
+        wts = np.empty((len(e), 3), np.float32)
+        wts[:, 0] = 1.0
+        wts[:, 1:] = np.where(fold, np.float32(1.0) - uv, uv).T
+        pts = np.einsum("nk,nkj->nj", wts, np.take(self._axes32, e, axis=0))
+        # each ray: its pixel's ΔF times the flux / probability of its origin's element
+        # (only elements with power are picked)
+        per_elem = (flux / np.maximum(prob, 1e-300)[:, None]).astype(np.float32)
+        ff32 = (ff / total[cube_of, None]).astype(np.float32).reshape(-1, 1)
+        energy = np.multiply(np.take(per_elem, pick, axis=0), ff32)
         side = keys % 2
         cn = (self.patch_normal[keys // 2] * (1.0 - 2.0 * side)[:, None])[cube_of]  # (C, 3)
         t, s = orthonormal_frames(cn)
@@ -287,16 +293,17 @@ class Shooter:
         origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
         return origin, world, energy
 
-    def _land(self, hit: np.ndarray | None, flux: np.ndarray) -> None:
+    def _land(self, hit: np.ndarray | None, flux) -> None:
         """Reflect the flux received by element sides ``hit`` (2·element + side), or by
-        all of them (``hit`` None, flux (E, 2, 3)): dense adds where a part reaches many
-        sides, indexing only those hit where they are few of many (a large mesh)."""
+        all of them (``hit`` None, flux: the (E, 2, 3) radiance they gain, already
+        reflected, and its (E, 2) power): dense adds where a part reaches many sides,
+        indexing only those hit where they are few of many (a large mesh)."""
         area = self.mesh.area
         if hit is None:
-            dl = np.multiply(flux, self._gain, out=flux)
+            dl, dw = flux
             self.L += dl
             self.unshot += dl
-            self._unshot_w = luminance(self.unshot) * area[:, None]
+            self._unshot_w += dw  # luminance is linear: the power of the new unshot light
             return
         e = hit // 2
         dl = flux * self._gain.reshape(-1, 3)[e]
@@ -313,9 +320,9 @@ def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
     carrying 1/cubes of its shot."""
     cubes = sorted(((r, k, m) for k, m, r in plan for _ in range(m)), reverse=True)
     per = np.array([ray_count(r) for r, _, _ in cubes])
-    # each cube to the part holding its middle; the first part a little smaller, so
-    # that it is usually done (and landed) while the last still casts
-    edge = np.cumsum(per) - per / 2 + FIRST_SHORTER * per.sum() / count
+    # each cube to the part holding its middle (parts of equal rays: landing on the main
+    # thread is cheap, so the first part need not finish early)
+    edge = np.cumsum(per) - per / 2
     owner = np.minimum((edge * count // per.sum()).astype(int), count - 1)
     parts = []
     for w in range(count):
