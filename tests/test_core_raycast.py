@@ -40,6 +40,27 @@ def test_first_hit_names_the_triangle_intersect_finds():
     assert len(engine.first_hit(np.zeros((0, 3)), np.zeros((0, 3)))) == 0
 
 
+@pytest.mark.parametrize("kind", ["embree", "bvh"])
+def test_intersect_stops_at_tfar(kind):
+    """A ray bounded short of its hit misses (0: not cast at all); beyond it, the same hit."""
+    if kind == "bvh":
+        pytest.importorskip("bpy")
+    corners, o, d = scene_and_rays(200, seed=3)
+    engine = make_engine(corners, prefer=kind)
+    full = engine.intersect(o, d)
+    hit = full.prim >= 0
+    tfar = np.where(np.arange(len(o)) % 3 == 0, 0.0, np.where(np.arange(len(o)) % 3 == 1,
+                                                               full.t * 0.9, full.t * 1.1))
+    tfar = np.where(hit, tfar, 0.0)
+    bounded = engine.intersect(o, d, tfar)
+    reach = hit & (np.arange(len(o)) % 3 == 2)
+    assert reach.sum() > 30 and (hit & ~reach).sum() > 60
+    assert (bounded.prim[~reach] < 0).all() and np.isinf(bounded.t[~reach]).all()
+    assert (bounded.u[~reach] == 0).all()
+    assert np.array_equal(bounded.prim[reach], full.prim[reach])
+    assert np.allclose(bounded.t[reach], full.t[reach])
+
+
 def test_embree_misses_and_empty_batches():
     """Escaping rays report no triangle, infinite distance and u = v = 0 (the gather
     weights corners by u, v even on a miss), and a batch with no rays is no error."""

@@ -30,7 +30,10 @@ class RayEngine:
     name = "abstract"
     rays_cast = 0
 
-    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+    def intersect(
+        self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray | None = None
+    ) -> Hits:
+        """Nearest hits; ``tfar`` (optional) bounds each ray (0: not cast, a miss)."""
         raise NotImplementedError
 
     def first_hit(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
@@ -72,7 +75,9 @@ class EmbreeEngine(RayEngine):
             return [fn(s) for s in slices]
         return list(self._pool.map(fn, slices))
 
-    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+    def intersect(
+        self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray | None = None
+    ) -> Hits:
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)
@@ -82,9 +87,11 @@ class EmbreeEngine(RayEngine):
         t = np.empty(n, np.float32)
         u = np.empty(n, np.float32)
         v = np.empty(n, np.float32)
+        f = None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)
 
         def run(s: slice) -> None:
-            r = self._scene.run(o[s], d[s], output=1)
+            dists = None if f is None else f[s]  # our own array: Embree may write to it
+            r = self._scene.run(o[s], d[s], dists=dists, output=1)
             prim[s] = r["primID"]
             t[s] = r["tfar"]
             u[s] = r["u"]
@@ -149,14 +156,21 @@ class BVHEngine(RayEngine):
         self.rays_cast = 0
         self._count_lock = threading.Lock()
 
-    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+    def intersect(
+        self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray | None = None
+    ) -> Hits:
         n = len(origins)
         self._count(n)
         prim = np.full(n, -1, np.int64)
         t = np.full(n, np.inf)
         vec = self._vector
+        far = np.full(n, 1e30) if tfar is None else np.minimum(tfar, 1e30)
         for i in range(n):
-            loc, _nrm, idx, dist = self._tree.ray_cast(vec(origins[i]), vec(dirs[i]))
+            if far[i] <= 0:
+                continue
+            loc, _nrm, idx, dist = self._tree.ray_cast(
+                vec(origins[i]), vec(dirs[i]), float(far[i])
+            )
             if idx is not None:
                 prim[i] = idx
                 t[i] = dist

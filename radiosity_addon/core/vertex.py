@@ -248,6 +248,7 @@ class Gatherer:
             )
             table[: 2 * e] = np.where(shift < 0, corners * scale, corners + shift)
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
+        self.interpolates = bool(table.any())
         self.sky = np.asarray(sky, float)
         # back faces of one-sided elements gather nothing
         rows = np.arange(2 * e + 2, dtype=np.int32)
@@ -304,34 +305,23 @@ class Gatherer:
         d = np.matmul(loc, frame).reshape(-1, 3)
         start = (p + ng * self.eps).astype(np.float32)
         total = m * count
-        if np.abs(n - ng).max() < 1e-6:  # flat shading: every direction is above
-            cast = None
-            hits = self.engine.intersect(np.repeat(start, count, axis=0), d)
-            prim, dist, u, v = hits.prim, hits.t, hits.u, hits.v
-        else:  # a direction may dip below the true surface when the shading normal tilts
+        below = None
+        tfar = None
+        if np.abs(n - ng).max() >= 1e-6:
+            # a direction may dip below the true surface when the shading normal tilts:
+            # such rays are bounded to nothing (they miss at once) and gather nothing
             proj = np.matmul(frame, ng.astype(np.float32)[:, :, None])  # (m, 3, 1)
-            cast = np.flatnonzero(np.matmul(loc, proj).reshape(-1) > 0)
-            hits = self.engine.intersect(np.take(start, cast // count, axis=0), d[cast])
-            prim = np.full(total, -1, np.int64)
-            dist = np.full(total, np.inf, np.float32)
-            u = np.zeros(total, np.float32)
-            v = np.zeros(total, np.float32)
-            prim[cast], dist[cast], u[cast], v[cast] = hits.prim, hits.t, hits.u, hits.v
+            below = np.matmul(loc, proj).reshape(-1) <= 0
+            tfar = np.where(below, np.float32(0), np.float32(np.inf))
+        hits = self.engine.intersect(np.repeat(start, count, axis=0), d, tfar)
+        prim, dist, u, v = hits.prim, hits.t, hits.u, hits.v
         miss = prim < 0
         j = np.where(miss, 0, prim)
         cosh = np.einsum("ij,ij->i", d, np.take(self.normal, j, axis=0))
         row = np.take(self.row_of, 2 * j + (cosh > 0))
         row[miss] = self.sky_row
-        if cast is not None:
-            below = np.ones(total, bool)
-            below[cast] = False
+        if below is not None:
             row[below] = self.zero_row
-        # what each ray sees: its row's corners weighted by where it hit; misses have
-        # u = v = 0 (the engine's promise) on the sky row, whose corners are zero
-        corners = np.take(self.table, row, axis=0)  # (total, 3, 3)
-        bary = np.empty((total, 3), np.float32)
-        bary[:, 1], bary[:, 2] = u, v
-        bary[:, 0] = 1.0 - u - v
         exact = []  # (rays, their radiance) where the interpolant is replaced
 
         def hit_points(k):
@@ -381,11 +371,20 @@ class Gatherer:
                 jk, dist[k].astype(float), cos_r, -cosh[k].astype(float), light_samples, count
             )
             emitted = sum_rows(k // count, self.emission[jk] * wgt[:, None], m) / count
-        for k, _ in exact:  # those rays' interpolated value is replaced: weigh it 0
-            bary[k] = 0.0
-        # the mean over each point's rays as one (1 × 3·count) @ (3·count × 3) product
-        mean = np.matmul(bary.reshape(m, 1, 3 * count), corners.reshape(m, 3 * count, 3))
-        mean = mean[:, 0].astype(float)
+        if self.interpolates:
+            # what each ray sees: its row's corners weighted by where it hit; misses have
+            # u = v = 0 (the engine's promise) on the sky row, whose corners are zero
+            corners = np.take(self.table, row, axis=0)  # (total, 3, 3)
+            bary = np.empty((total, 3), np.float32)
+            bary[:, 1], bary[:, 2] = u, v
+            bary[:, 0] = 1.0 - u - v
+            for k, _ in exact:  # those rays' interpolated value is replaced: weigh it 0
+                bary[k] = 0.0
+            # the mean over each point's rays as one (1 × 3·count) @ (3·count × 3) product
+            mean = np.matmul(bary.reshape(m, 1, 3 * count), corners.reshape(m, 3 * count, 3))
+            mean = mean[:, 0].astype(float)
+        else:  # nothing to interpolate (the direct stage gathers emitters and sky only)
+            mean = np.zeros((m, 3))
         for k, val in exact:
             mean += sum_rows(k // count, val, m)
         mean /= count
