@@ -60,6 +60,13 @@ class Shooter:
         self._normal32 = mesh.normal.astype(np.float32)
         # radiance an element side gains per unit flux received: ρ / A
         self._gain = (reflectance / np.maximum(mesh.area, 1e-30)[:, None])[:, None, :]
+        if 2 * e <= BATCH_RAYS:  # dense landing (see _shoot_part): both sides spelled out,
+            # and the luminance power a unit of flux adds, ρ·w (luminance is linear)
+            self._gain2 = np.ascontiguousarray(np.broadcast_to(self._gain, (e, 2, 3)))
+            w = luminance(np.eye(3))
+            self._power_gain = np.ascontiguousarray(
+                np.broadcast_to((reflectance * w)[:, None, :], (e, 2, 3))
+            )
         c = mesh.corners
         self._axes32 = np.stack([c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], 1).astype(
             np.float32
@@ -208,9 +215,9 @@ class Shooter:
         nslot = 2 * len(self.mesh)
         flux = sum_rows(slot, en, nslot)
         if nslot <= BATCH_RAYS:  # a part reaches a good share of all sides
-            # reflected here, on the worker, with the power it adds: landing is two adds
-            dl = np.multiply(flux.reshape(-1, 2, 3), self._gain)
-            return None, (dl, luminance(dl) * self.mesh.area[:, None])
+            # reflected here, on the worker, with the power it adds: landing is three adds
+            f = flux.reshape(-1, 2, 3)
+            return None, (f * self._gain2, np.einsum("esc,esc->es", f, self._power_gain))
         hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
         return hit, flux[hit]
 
