@@ -40,6 +40,19 @@ def test_first_hit_names_the_triangle_intersect_finds():
     assert len(engine.first_hit(np.zeros((0, 3)), np.zeros((0, 3)))) == 0
 
 
+def test_indexed_mesh_gives_the_same_hits():
+    """Shared vertices + triangles (how the solver builds its engine) are the same
+    triangles as the corner soup: same triangle ids, distances and (u, v)."""
+    corners, o, d = scene_and_rays(seed=4)
+    vertices, inverse = np.unique(corners.reshape(-1, 3), axis=0, return_inverse=True)
+    tris = inverse.reshape(-1, 3)
+    assert len(vertices) < corners.size // 3  # the box's corners are shared
+    a = EmbreeEngine(corners).intersect(o, d)
+    b = make_engine(corners, indexed=(vertices, tris)).intersect(o, d)
+    assert np.array_equal(a.prim, b.prim)
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.u, b.u) and np.array_equal(a.v, b.v)
+
+
 @pytest.mark.parametrize("kind", ["embree", "bvh"])
 def test_intersect_stops_at_tfar(kind):
     """A ray bounded short of its hit misses (0: not cast at all); beyond it, the same hit."""

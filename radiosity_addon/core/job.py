@@ -320,7 +320,9 @@ class BakeJob:
         """Split elements where direct light, exact at their vertices, varies by more than
         the threshold; then close T-junctions. Returns (mesh, changed)."""
         st = self.settings
-        engine = make_engine(mesh.corners, self._engine_threads())
+        engine = make_engine(
+            mesh.corners, self._engine_threads(), indexed=(mesh.vertices, mesh.tris)
+        )
         try:
             rho, emit, _ = self._element_props(mesh)
             direct = DirectLight(
@@ -358,7 +360,9 @@ class BakeJob:
     def _set_mesh(self, mesh: ElementMesh) -> None:
         st = self.settings
         self.mesh = mesh
-        self.engine = make_engine(mesh.corners, self._engine_threads())
+        self.engine = make_engine(
+            mesh.corners, self._engine_threads(), indexed=(mesh.vertices, mesh.tris)
+        )
         rho, emit, flags = self._element_props(mesh)
         reflects = (flags & SceneInput.REFLECTS) > 0
         self.two_sided = (flags & SceneInput.TWO_SIDED) > 0

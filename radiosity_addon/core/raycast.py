@@ -56,12 +56,26 @@ class EmbreeEngine(RayEngine):
 
     name = "embree"
 
-    def __init__(self, corners: np.ndarray, threads: int = 0) -> None:
+    def __init__(
+        self,
+        corners: np.ndarray,
+        threads: int = 0,
+        indexed: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
         self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._scene, np.ascontiguousarray(corners, dtype=np.float32))
+        if indexed is not None:  # shared vertices: embreex copies them one by one, so
+            # fewer of them build faster (17 vs 31 ms on 29.5k triangles)
+            vertices, tris = indexed
+            TriangleMesh(
+                self._scene,
+                np.ascontiguousarray(vertices, dtype=np.float32),
+                np.ascontiguousarray(tris, dtype=np.int32),
+            )
+        else:
+            TriangleMesh(self._scene, np.ascontiguousarray(corners, dtype=np.float32))
         self._threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
         self.rays_cast = 0
@@ -144,7 +158,12 @@ class BVHEngine(RayEngine):
 
     name = "mathutils-bvh"
 
-    def __init__(self, corners: np.ndarray, threads: int = 0) -> None:
+    def __init__(
+        self,
+        corners: np.ndarray,
+        threads: int = 0,
+        indexed: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         from mathutils import Vector
         from mathutils.bvhtree import BVHTree
 
@@ -208,11 +227,17 @@ def _barycentric(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (d22 * w1 - d12 * w2) / den, (d11 * w2 - d12 * w1) / den
 
 
-def make_engine(corners: np.ndarray, threads: int = 0, prefer: str = "embree") -> RayEngine:
-    """Embree where embreex imports, else Blender's BVH tree."""
+def make_engine(
+    corners: np.ndarray,
+    threads: int = 0,
+    prefer: str = "embree",
+    indexed: tuple[np.ndarray, np.ndarray] | None = None,
+) -> RayEngine:
+    """Embree where embreex imports, else Blender's BVH tree. ``indexed`` (vertices,
+    triangles) may describe the same triangles as ``corners``, in the same order."""
     if prefer == "embree":
         try:
-            return EmbreeEngine(corners, threads)
+            return EmbreeEngine(corners, threads, indexed)
         except ImportError:
             pass
     return BVHEngine(corners, threads)
