@@ -152,7 +152,10 @@ def split(mesh: ElementMesh, mark: np.ndarray) -> ElementMesh:
     )
     while True:
         split_edges = np.unique(ek[mark].reshape(-1))
-        hanging = np.isin(ek, split_edges) & ~mark[:, None]
+        # membership by binary search in the sorted keys (np.isin sorts both again)
+        at = np.minimum(np.searchsorted(split_edges, ek), max(len(split_edges) - 1, 0))
+        hanging = (split_edges[at] == ek if len(split_edges) else np.zeros(ek.shape, bool))
+        hanging &= ~mark[:, None]
         promote = hanging.sum(axis=1) >= 2
         if not promote.any():
             break
