@@ -172,10 +172,11 @@ def test_cancel_and_partial_preview():
 
     def progress(p):
         calls.append(p)
-        return len(calls) < 2
+        return False  # cancel at the first report (after 0.25 s of a ~0.8 s bake)
 
     with pytest.raises(BakeCancelled):
-        bake(sc, BakeSettings(max_element_size=0.05), progress)
+        bake(sc, BakeSettings(max_element_size=0.03), progress)
+    assert len(calls) == 1 and calls[0].stage != "done"
     job = BakeJob(sc, BakeSettings(max_element_size=0.05))
     first = job.preview_corners()
     for _ in range(6):
