@@ -150,16 +150,32 @@ def split(mesh: ElementMesh, mark: np.ndarray) -> ElementMesh:
         ],
         axis=1,
     )
+    # closure: unmarked elements with two or more split edges are marked too, until none
+    # is left. An element's count changes only when an edge it holds is newly split, so
+    # each round looks at those elements alone (by an edge → slots index).
+    flat = ek.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    keys = flat[order]
+
+    def slots_of(edges: np.ndarray) -> np.ndarray:
+        """Every (element, edge) slot holding one of the sorted unique keys ``edges``."""
+        lo = np.searchsorted(keys, edges, "left")
+        cnt = np.searchsorted(keys, edges, "right") - lo
+        pos = np.arange(cnt.sum()) + np.repeat(lo - np.cumsum(cnt) + cnt, cnt)
+        return order[pos]
+
+    is_split = np.zeros(flat.size, bool)
+    touched = slots_of(np.unique(ek[mark]))
     while True:
-        split_edges = np.unique(ek[mark].reshape(-1))
-        # membership by binary search in the sorted keys (np.isin sorts both again)
-        at = np.minimum(np.searchsorted(split_edges, ek), max(len(split_edges) - 1, 0))
-        hanging = (split_edges[at] == ek if len(split_edges) else np.zeros(ek.shape, bool))
-        hanging &= ~mark[:, None]
-        promote = hanging.sum(axis=1) >= 2
-        if not promote.any():
+        is_split[touched] = True
+        cand = np.unique(touched // 3)
+        cand = cand[~mark[cand]]
+        promote = cand[is_split.reshape(-1, 3)[cand].sum(axis=1) >= 2]
+        if not len(promote):
             break
-        mark |= promote
+        mark[promote] = True
+        touched = slots_of(np.unique(ek[promote]))
+    hanging = is_split.reshape(-1, 3) & ~mark[:, None]
     green = hanging.any(axis=1) & ~mark
     # midpoints of every split edge, shared by both sides through merge_vertices
     c = mesh.vertices[t]

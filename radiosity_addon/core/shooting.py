@@ -54,8 +54,7 @@ class Shooter:
         self.L = np.zeros((e, 2, 3))  # reflected + emitted-by-shooting radiance per side
         npatch = int(mesh.patch.max()) + 1 if e else 0
         self.patch_area = np.bincount(mesh.patch, mesh.area, minlength=npatch)
-        pn = np.zeros((npatch, 3))
-        np.add.at(pn, mesh.patch, mesh.normal * mesh.area[:, None])
+        pn = sum_rows(mesh.patch, mesh.normal * mesh.area[:, None], npatch)
         self.patch_normal = pn / np.maximum(np.linalg.norm(pn, axis=1, keepdims=True), 1e-30)
         self._normal32 = mesh.normal.astype(np.float32)
         # radiance an element side gains per unit flux received: ρ / A

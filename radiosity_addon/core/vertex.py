@@ -76,11 +76,8 @@ def corner_samples(
     corner_tri = np.repeat(np.arange(t), 3)
     cent = positions[tris].mean(axis=1)
     toward = cent[corner_tri] - positions[vid]
-    nud = np.zeros((s, 3))
-    np.add.at(nud, inv, normalize(toward))
-    ng = np.zeros((s, 3))
-    np.add.at(ng, inv, tri_normal[corner_tri])
-    ng = normalize(ng)
+    nud = sum_rows(inv, normalize(toward), s)
+    ng = normalize(sum_rows(inv, tri_normal[corner_tri], s))
     count = np.bincount(inv, minlength=s)
     mean_dir = nud / count[:, None]
     # interior vertices have corners all round: their mean direction is ~0, no nudge
@@ -89,9 +86,7 @@ def corner_samples(
     vpos = positions[vid[first]]
     pos = vpos + normalize(mean_dir) * step[:, None]
     m = mat[first]
-    shading = np.zeros((s, 3))
-    np.add.at(shading, inv, nrm)
-    shading = normalize(shading)
+    shading = normalize(sum_rows(inv, nrm, s))
     # a shading normal below the surface would gather from inside it: fall back
     shading[np.einsum("ij,ij->i", shading, ng) <= 0.05] = ng[
         np.einsum("ij,ij->i", shading, ng) <= 0.05
@@ -113,9 +108,8 @@ def element_vertex_samples(mesh: ElementMesh, rho_e: np.ndarray, emit_e: np.ndar
     n = len(mesh.vertices)
     vid = mesh.tris.reshape(-1)
     elem = np.repeat(np.arange(len(mesh)), 3)
-    toward = mesh.centroids[elem] - mesh.vertices[vid]
-    acc = np.zeros((n, 3))
-    np.add.at(acc, vid, normalize(toward))
+    toward = np.repeat(mesh.centroids, 3, axis=0) - mesh.vertices[vid]
+    acc = sum_rows(vid, normalize(toward), n)
     count = np.maximum(np.bincount(vid, minlength=n), 1)
     mean_dir = acc / count[:, None]
     step = np.where(np.linalg.norm(mean_dir, axis=1) > 0.2, NUDGE, 0.0)
