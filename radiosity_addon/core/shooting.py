@@ -13,6 +13,7 @@ cannot see what is about to land.)
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -59,12 +60,12 @@ class Shooter:
         self._normal32 = mesh.normal.astype(np.float32)
         # radiance an element side gains per unit flux received: ρ / A
         self._gain = (reflectance / np.maximum(mesh.area, 1e-30)[:, None])[:, None, :]
-        if 2 * e <= BATCH_RAYS:  # dense landing (see _shoot_part): both sides spelled out,
-            # and the luminance power a unit of flux adds, ρ·w (luminance is linear)
+        # the luminance power a unit of flux adds, ρ·w (luminance is linear)
+        self._rho_w = reflectance * luminance(np.eye(3))
+        if 2 * e <= BATCH_RAYS:  # dense landing (see _shoot_part): both sides spelled out
             self._gain2 = np.ascontiguousarray(np.broadcast_to(self._gain, (e, 2, 3)))
-            w = luminance(np.eye(3))
             self._power_gain = np.ascontiguousarray(
-                np.broadcast_to((reflectance * w)[:, None, :], (e, 2, 3))
+                np.broadcast_to(self._rho_w[:, None, :], (e, 2, 3))
             )
         c = mesh.corners
         self._axes32 = np.stack([c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], 1).astype(
@@ -135,19 +136,31 @@ class Shooter:
         seeds = self.rng.integers(0, 2**63, size=len(parts))
         if self._pool is None and self.workers > 1:
             self._pool = ThreadPoolExecutor(self.workers)
-        # what each shot sends is read before any of it is zeroed or lands
-        shots = [[(g, self._unshot_of(g[1])) for g in part] for part in parts]
-        for part in shots:  # then zeroed: every element of every chosen patch side
-            for _, (elems, esides, _, _) in part:
-                slot = 2 * elems + esides
-                self.unshot.reshape(-1, 3)[slot] = 0.0
-                self._unshot_w.reshape(-1)[slot] = 0.0
-        work = list(zip(shots, seeds, strict=True))
+        # what each shot sends is read before any of it is zeroed or lands: each part
+        # reads its own on its worker, and the chosen sides are zeroed once all have
         if self.workers == 1:  # one core: part after part on this thread
-            for a in work:
+            shots = [self._unshot_of_part(part) for part in parts]
+            self._zero(shots)
+            for a in zip(shots, seeds, strict=True):
                 self._land(*self._shoot_part(*a))
         else:
-            flying = [self._pool.submit(self._shoot_part, *a) for a in work]
+            shots: list = [None] * len(parts)
+            read = [threading.Event() for _ in parts]
+
+            def run(i: int):
+                try:
+                    shots[i] = self._unshot_of_part(parts[i])
+                finally:
+                    read[i].set()
+                return self._shoot_part(shots[i], seeds[i])
+
+            flying = [self._pool.submit(run, i) for i in range(len(parts))]
+            for ev in read:
+                ev.wait()
+            if any(part is None for part in shots):
+                for f in flying:
+                    f.result()  # the worker's exception surfaces here
+            self._zero(shots)
             for f in flying:  # in order, so that a seed gives the same sums (a part is
                 self._land(*f.result())  # reflected on its worker: landing is a few adds)
         self._power = None
@@ -188,6 +201,18 @@ class Shooter:
         pos = np.arange(seg_len.sum()) - np.repeat(np.cumsum(seg_len) - seg_len, seg_len)
         return self._order[np.repeat(lo, seg_len) + pos], (keys % 2)[seg], seg
 
+    def _unshot_of_part(self, part) -> list:
+        """Each group of a part with the unshot light its patch sides send."""
+        return [(g, self._unshot_of(g[1])) for g in part]
+
+    def _zero(self, shots: list) -> None:
+        """Every element side of every chosen patch side has shot its light."""
+        for part in shots:
+            for _, (elems, esides, _, _) in part:
+                slot = 2 * elems + esides
+                self.unshot.reshape(-1, 3)[slot] = 0.0
+                self._unshot_w.reshape(-1)[slot] = 0.0
+
     def _unshot_of(self, keys: np.ndarray):
         """The elements of patch sides ``keys``, their sides, key index, and unshot flux."""
         elems, esides, seg = self._elements_of(keys)
@@ -195,10 +220,10 @@ class Shooter:
         return elems, esides, seg, flux
 
     def _shoot_part(self, part, seed):
-        """Cast one part of a batch on the calling worker thread and sum the flux each
-        element side receives: (slots hit, their (K, 3) flux), or on a mesh with fewer
-        element sides than a batch has rays, (None, (all sides' (E, 2, 3) reflected
-        radiance gained, its power))."""
+        """Cast one part of a batch on the calling worker thread, sum the flux each
+        element side receives and reflect it: (slots hit, (their (K, 3) radiance
+        gained, its power)), or on a mesh with fewer element sides than a batch has
+        rays, (None, (all sides' (E, 2, 3) radiance gained, its power))."""
         rng = np.random.default_rng(seed)
         rays = [self._part_rays(group, unshot, rng) for group, unshot in part]
         origin, dirs, energy = (np.concatenate(r) for r in zip(*rays, strict=True))
@@ -218,7 +243,9 @@ class Shooter:
             f = flux.reshape(-1, 2, 3)
             return None, (f * self._gain2, np.einsum("esc,esc->es", f, self._power_gain))
         hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
-        return hit, flux[hit]
+        f = flux[hit]
+        e = hit // 2
+        return hit, (f * self._gain.reshape(-1, 3)[e], np.einsum("kc,kc->k", f, self._rho_w[e]))
 
     def _part_rays(self, group, unshot, rng: np.random.Generator):
         """Rays of some patch sides' hemi-cubes at one resolution and the RGB energy each
@@ -299,24 +326,21 @@ class Shooter:
         origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
         return origin, world, energy
 
-    def _land(self, hit: np.ndarray | None, flux) -> None:
-        """Reflect the flux received by element sides ``hit`` (2·element + side), or by
-        all of them (``hit`` None, flux: the (E, 2, 3) radiance they gain, already
-        reflected, and its (E, 2) power): dense adds where a part reaches many sides,
-        indexing only those hit where they are few of many (a large mesh)."""
-        area = self.mesh.area
+    def _land(self, hit: np.ndarray | None, gained) -> None:
+        """Add what a part reflected: ``gained`` = (radiance, its luminance power) of
+        element sides ``hit`` (2·element + side, their (K, 3) and (K,)), or of all of
+        them (``hit`` None: (E, 2, 3) and (E, 2)). Dense where a part reaches many
+        sides, indexing only those hit where they are few of many (a large mesh). The
+        reflection itself was computed on the worker."""
+        dl, dw = gained
         if hit is None:
-            dl, dw = flux
             self.L += dl
             self.unshot += dl
             self._unshot_w += dw  # luminance is linear: the power of the new unshot light
             return
-        e = hit // 2
-        dl = flux * self._gain.reshape(-1, 3)[e]
         self.L.reshape(-1, 3)[hit] += dl
-        unshot = self.unshot.reshape(-1, 3)
-        unshot[hit] += dl
-        self._unshot_w.reshape(-1)[hit] = luminance(unshot[hit]) * area[e]
+        self.unshot.reshape(-1, 3)[hit] += dl
+        self._unshot_w.reshape(-1)[hit] += dw
 
 
 def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
