@@ -9,6 +9,7 @@ one-material surface that fall into one cell of a grid of the patch size.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -30,14 +31,15 @@ class ElementMesh:
     normal: np.ndarray  # (E, 3) unit front normal
     corners: np.ndarray  # (E, 3, 3) vertices[tris], kept because every shot samples it
 
-    @property
+    # the geometry of a mesh never changes once built: its derived arrays are kept
+    @cached_property
     def size(self) -> np.ndarray:
         """Longest edge of each element."""
         c = self.corners
         e = np.stack([c[:, 1] - c[:, 0], c[:, 2] - c[:, 1], c[:, 0] - c[:, 2]], axis=1)
         return np.linalg.norm(e, axis=2).max(axis=1)
 
-    @property
+    @cached_property
     def centroids(self) -> np.ndarray:
         return self.corners.mean(axis=1)
 

@@ -228,7 +228,8 @@ class Gatherer:
         # hit value table: row 2·element + side holds the side's three corner radiances;
         # two extra rows for escaping rays (sky) and rays that gather nothing
         table = np.zeros((2 * e + 2, 3, 3), np.float32)
-        table[: 2 * e] = vertex_reflected[mesh.tris].transpose(0, 2, 1, 3).reshape(2 * e, 3, 3)
+        vr32 = np.asarray(vertex_reflected, np.float32)  # gathered in float32: half the bytes
+        table[: 2 * e] = vr32[mesh.tris].transpose(0, 2, 1, 3).reshape(2 * e, 3, 3)
         if element_offset is not None:
             # the shift that makes each element's interpolant average to its area mean
             # (see BakeJob._element_correction): a far hit sees the element's power.
@@ -237,10 +238,12 @@ class Gatherer:
             shift = element_offset.reshape(2 * e, 1, 3).astype(np.float32)
             corners = table[: 2 * e]
             mean = corners.mean(axis=1, keepdims=True)
+            low = shift < 0
             scale = np.where(
-                (shift < 0) & (mean > 0), np.maximum(mean + shift, 0) / np.maximum(mean, 1e-30), 1
+                low & (mean > 0), np.maximum(mean + shift, 0) / np.maximum(mean, 1e-30), 1
             )
-            table[: 2 * e] = np.where(shift < 0, corners * scale, corners + shift)
+            corners *= np.where(low, scale, np.float32(1))  # in place: one of the two
+            corners += np.where(low, np.float32(0), shift)
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
         self.interpolates = bool(table.any())
         self.sky = np.asarray(sky, float)
