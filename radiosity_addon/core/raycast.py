@@ -163,7 +163,7 @@ class BVHEngine(RayEngine):
         corners: np.ndarray,
         threads: int = 0,
         indexed: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> None:
+    ) -> None:  # ``indexed``: the interface's; the tree is built from the corners
         from mathutils import Vector
         from mathutils.bvhtree import BVHTree
 
