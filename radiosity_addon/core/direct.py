@@ -124,23 +124,23 @@ class DirectLight:
         p32 = p.astype(f32)
         d = np.take(pat_y.astype(f32), pick, axis=0) - p32[:, None]  # (m, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
-        r = np.sqrt(r2)
         dn = np.matmul(d, n.astype(f32)[:, :, None])[..., 0]  # r·cos at the receiver
         de = -np.einsum("msj,msj->ms", d, np.take(pat_n.astype(f32), pick, axis=0))
-        ok = (dn > 0) & (de > 0) & (r > self.eps)
+        ok = (dn > 0) & (de > 0) & (r2 > f32(self.eps) ** 2)
         if np.abs(n - ng).max() > 1e-6:
             ok &= np.matmul(d, ng.astype(f32)[:, :, None])[..., 0] > 0
-        r4 = np.maximum(r2 * r2, 1e-30)
-        geom = np.where(ok, dn * de / r4, f32(0))  # cos_r cos_e / r²
+        geom = np.where(ok, dn * de / np.maximum(r2 * r2, 1e-30), f32(0))  # cos_r cos_e / r²
         if mis_gather > 0:
-            # balance heuristic: solid-angle pdf of this light sample vs the cosine gather
-            p_light = np.take(pat_pdf.astype(f32), pick, axis=0) * r2 * r / np.maximum(de, 1e-30)
-            p_bsdf = np.maximum(dn, 0) / (np.maximum(r, 1e-30) * f32(np.pi))
-            geom *= samples * p_light / np.maximum(samples * p_light + mis_gather * p_bsdf, 1e-30)
+            # balance heuristic against the cosine gather: with the light's solid-angle pdf
+            # p_l = pdf_A r² / cos_e and the gather's p_g = cos_r / π, the weight
+            # S p_l / (S p_l + G p_g) is 1 / (1 + geom · G / (S π pdf_A))
+            k = f32(mis_gather / (samples * np.pi))
+            pdf = np.take(pat_pdf.astype(f32), pick, axis=0)
+            geom /= 1.0 + geom * (k / np.maximum(pdf, 1e-30))
         idx = np.flatnonzero(ok)
         if len(idx):
             start = _offset_origin(p, ng, self.eps).astype(f32)
-            rr = np.take(r.reshape(-1), idx)
+            rr = np.sqrt(np.take(r2.reshape(-1), idx))
             w = np.take(d.reshape(-1, 3), idx, axis=0) / rr[:, None]
             o = np.take(start, idx // samples, axis=0)
             blocked = self.engine.occluded(o, w, rr * (1.0 - 1e-4) - 2 * self.eps)
