@@ -239,3 +239,22 @@ def test_same_picture_at_any_scale():
         rel = np.sqrt(((other - out[1]) ** 2).mean()) / out[1].mean()
         assert rel < 0.03  # same picture up to sampling noise
         assert other.mean() == pytest.approx(out[1].mean(), rel=0.005)
+
+
+def test_ray_count_is_every_ray_the_engines_cast(monkeypatch):
+    """stats["rays"] (the benchmark's throughput numerator) counts each ray cast by any of
+    the bake's engines once, the refinement's own engine included."""
+    import radiosity_addon.core.raycast as raycast
+
+    seen = []
+    for name in ("intersect", "first_hit", "occluded"):
+        original = getattr(raycast.EmbreeEngine, name)
+
+        def counted(self, origins, *args, _original=original):
+            seen.append(len(origins))
+            return _original(self, origins, *args)
+
+        monkeypatch.setattr(raycast.EmbreeEngine, name, counted)
+    res = bake(cornell_box(cuts=4), BakeSettings(max_element_size=0.1, refinement_passes=1))
+    assert res.stats["refine_rays"] > 0
+    assert res.stats["rays"] == sum(seen)

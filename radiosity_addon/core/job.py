@@ -343,6 +343,8 @@ class BakeJob:
             yield from self._in_chunks(len(smp), 4096, work)
         finally:
             engine.close()
+            # the refinement's own engine: its shadow rays count among the bake's
+            self.stats["refine_rays"] = self.stats.get("refine_rays", 0) + engine.rays_cast
         v = lum[mesh.tris]
         floor = 0.02 * max(float(np.mean(lum)), 1e-30)
         jump = (v.max(axis=1) - v.min(axis=1)) / (v.max(axis=1) + floor)
@@ -555,7 +557,7 @@ class BakeJob:
         self.stats.update(
             shots=sh.shots,
             samples=len(smp),
-            rays=self.engine.rays_cast,
+            rays=self.engine.rays_cast + self.stats.get("refine_rays", 0),
             seconds=time.perf_counter() - self.t0,
         )
         self.close()
