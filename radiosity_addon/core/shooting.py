@@ -349,11 +349,15 @@ def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:
     group, cubes of the key's whole shot); a shot of many cubes may span parts, each cube
     carrying 1/cubes of its shot."""
     cubes = sorted(((r, k, m) for k, m, r in plan for _ in range(m)), reverse=True)
-    per = np.array([ray_count(r) for r, _, _ in cubes])
-    # each cube to the part holding its middle (parts of equal rays: landing on the main
-    # thread is cheap, so the first part need not finish early)
-    edge = np.cumsum(per) - per / 2
-    owner = np.minimum((edge * count // per.sum()).astype(int), count - 1)
+    # largest first, each cube to the part with the fewest rays so far: parts of equal
+    # rays and the same mix of fresh full cubes and pooled small ones (which cost less
+    # per ray), so that neither worker waits for the other at the end of the batch
+    load = [0] * count
+    owner = []
+    for r, _, _ in cubes:
+        w = load.index(min(load))
+        owner.append(w)
+        load[w] += ray_count(r)
     parts = []
     for w in range(count):
         mine = [c for c, o in zip(cubes, owner, strict=True) if o == w]
