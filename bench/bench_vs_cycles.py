@@ -92,10 +92,12 @@ PLOT = REPO / "docs" / "bench_error_vs_time.png"
 
 def vertex_values(corner_radiance: np.ndarray, triangles: np.ndarray, nverts: int) -> np.ndarray:
     """(V, 3) mean of the corner values at each vertex (Cycles' POINT-domain rule)."""
+    from radiosity_addon.core.arrays import sum_rows
+
     vid = np.asarray(triangles, np.int64).reshape(-1)
     flat = np.asarray(corner_radiance, float).reshape(-1, 3)
     count = np.bincount(vid, minlength=nverts).astype(float)
-    out = np.stack([np.bincount(vid, flat[:, c], minlength=nverts) for c in range(3)], axis=1)
+    out = sum_rows(vid, flat, nverts)
     return out / np.maximum(count, 1.0)[:, None]
 
 

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..core.arrays import sum_rows
 from ..core.errors import BakeInputError
 from .extract import Extraction, Target, _is_read_only, resolve
 from .materials import linear_to_srgb
@@ -71,7 +72,7 @@ def corner_values(target: Target, corner_radiance: np.ndarray, exposure: float =
     loops = target.loops.reshape(-1)
     vals = np.asarray(corner_radiance[target.triangles()], dtype=np.float64).reshape(-1, 3)
     cnt = np.bincount(loops, minlength=n).astype(np.float64)
-    acc = np.stack([np.bincount(loops, weights=vals[:, c], minlength=n) for c in range(3)], 1)
+    acc = sum_rows(loops, vals, n)
     missing = cnt == 0
     rgb = acc / np.maximum(cnt, 1.0)[:, None]
     if np.any(missing):
@@ -79,8 +80,7 @@ def corner_values(target: Target, corner_radiance: np.ndarray, exposure: float =
         nv = int(verts.max()) + 1 if len(verts) else 0
         have = ~missing
         vcnt = np.bincount(verts[have], minlength=nv).astype(np.float64)
-        vacc = np.stack([np.bincount(verts[have], weights=rgb[have, c], minlength=nv)
-                         for c in range(3)], 1)
+        vacc = sum_rows(verts[have], rgb[have], nv)
         vmean = vacc / np.maximum(vcnt, 1.0)[:, None]
         rgb[missing] = vmean[verts[missing]]
     out = np.ones((n, 4), dtype=np.float32)
