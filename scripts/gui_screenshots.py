@@ -6,7 +6,8 @@ Run by scripts/gui_screenshots.sh (which starts Blender on a private Xvfb displa
         --python scripts/gui_screenshots.py -- REPO OUT_DIR [--gather-rays N] \
         [--light-samples N] [--hemicube N] [--smoothing N]
 
-Registers the add-on from the repo (as tests/test_operators.py does), shows
+Drives the extension installed from its zip (``--installed MODULE``, which
+scripts/gui_screenshots.sh sets up), or registers the add-on from the repo; shows
 Properties ▸ Render ▸ Radiosity Bake and the 3D View sidebar tab "Radiosity", then starts
 the interactive bake (``bpy.ops.radiosity.bake('INVOKE_DEFAULT')``) and writes, with
 ImageMagick's ``import -window root``:
@@ -33,21 +34,40 @@ import bpy
 ap = argparse.ArgumentParser(prog="gui_screenshots.py")
 ap.add_argument("repo")
 ap.add_argument("out")
-ap.add_argument("--gather-rays", type=int, default=128)
-ap.add_argument("--light-samples", type=int, default=64)
-ap.add_argument("--hemicube", type=int, default=32)
-ap.add_argument("--smoothing", type=int, default=0, help="Bounce Smoothing passes")
+# unset: the add-on's own defaults (what an artist gets)
+ap.add_argument("--gather-rays", type=int)
+ap.add_argument("--light-samples", type=int)
+ap.add_argument("--hemicube", type=int)
+ap.add_argument("--smoothing", type=int, help="Bounce Smoothing passes")
+ap.add_argument("--installed", metavar="MODULE",
+                help="drive this installed, enabled extension (bl_ext.REPO.radiosity_bake) "
+                     "instead of registering the add-on from REPO")
 ARGS = ap.parse_args(sys.argv[sys.argv.index("--") + 1:])
 REPO, OUT = ARGS.repo, ARGS.out
 TIMEOUT = 240.0  # seconds for the whole run
 
-sys.path.insert(0, REPO)
-import radiosity_addon  # noqa: E402
-from radiosity_addon.blender import session as session_mod  # noqa: E402
-from radiosity_addon.blender.operators import RADIOSITY_OT_bake  # noqa: E402
+if ARGS.installed:  # as installed from the zip, with its bundled embreex wheels
+    import importlib
 
-radiosity_addon.register()
+    addon = importlib.import_module(ARGS.installed)
+    session_mod = importlib.import_module(ARGS.installed + ".blender.session")
+    RADIOSITY_OT_bake = importlib.import_module(
+        ARGS.installed + ".blender.operators").RADIOSITY_OT_bake
+else:
+    sys.path.insert(0, REPO)
+    import radiosity_addon as addon
+    from radiosity_addon.blender import session as session_mod
+    from radiosity_addon.blender.operators import RADIOSITY_OT_bake
+
+    addon.register()
 bpy.context.preferences.view.show_splash = False
+try:
+    import embreex  # noqa: F401  (the installed extension's bundled wheel)
+
+    RAY_ENGINE = "embree"
+except ImportError:
+    RAY_ENGINE = "mathutils-bvh (no embreex here)"
+print("gui_screenshots: ray engine:", RAY_ENGINE)
 
 # Watch the running bake's progress: remember the session whose status text the operator
 # shows (only for choosing the moment of the mid-bake screenshot).
@@ -64,10 +84,11 @@ session_mod.BakeSession.status_text = _spy_status_text
 
 scene = bpy.context.scene
 p = scene.radiosity
-p.gather_rays = ARGS.gather_rays
-p.light_samples = ARGS.light_samples
-p.hemicube_resolution = ARGS.hemicube
-p.smoothing_passes = ARGS.smoothing
+for name, value in (("gather_rays", ARGS.gather_rays), ("light_samples", ARGS.light_samples),
+                    ("hemicube_resolution", ARGS.hemicube),
+                    ("smoothing_passes", ARGS.smoothing)):
+    if value is not None:
+        setattr(p, name, value)
 
 log = {"events": [], "shots": {}, "errors": []}
 T0 = time.time()

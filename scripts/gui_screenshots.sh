@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # Take the README's GUI screenshots (docs/gui_panel.png, docs/gui_baking.png,
-# docs/gui_baked.png) in the real Blender 4.3.2 of scripts/blender43: opens
-# sample_blends/cornell_box.blend, registers the add-on from this repo, runs the
-# interactive bake and screenshots the window before, during and after it
-# (scripts/gui_screenshots.py does the work inside Blender). Takes ~30-60 s.
+# docs/gui_baked.png) in the real Blender 4.3.2 of scripts/blender43: builds the extension
+# zip, installs and enables it as an artist would (embreex from its bundled wheels), opens
+# sample_blends/cornell_box.blend, runs the interactive bake and screenshots the window
+# before, during and after it (scripts/gui_screenshots.py does the work inside Blender).
+# Takes ~1 min.
 #
 #   scripts/gui_screenshots.sh [--out DIR] [--size WxH] [BAKE OPTIONS]
 #
 #   --out DIR          where the PNGs go (default: docs/ of the repo)
 #   --size WxH         screen size = image size (default 1280x800)
-#   bake options, passed to gui_screenshots.py (defaults: a bake of ~15-30 s):
-#   --gather-rays N (128)  --light-samples N (64)  --hemicube N (32)  --smoothing N (0)
+#   bake options, passed to gui_screenshots.py (default: the add-on's own settings):
+#   --gather-rays N  --light-samples N  --hemicube N  --smoothing N
 #
 # Blender runs on a private Xvfb display started for this run (not the shared :99 of
 # `blender43 --xvfb`): the screenshots are of the whole X screen, so no other program's
@@ -38,11 +39,21 @@ OUT="$(cd "$OUT" && pwd)"
 WORK="$(mktemp -d /tmp/gui_screenshots.XXXXXX)"
 trap 'rm -rf "$WORK"' EXIT
 
+# The extension as an artist gets it: built zip (with its embreex wheels) installed into a
+# fresh user resources dir, enabled there; Blender then starts with those preferences.
+ZIP="$("$REPO/scripts/build_extension.sh" --output-dir "$WORK/dist" | tail -n 1)"
+mkdir -p "$WORK/user"
+BLENDER_USER_RESOURCES="$WORK/user" TMPDIR="$WORK" "$REPO/scripts/blender43" -- \
+    blender -b --factory-startup -c extension install-file -r user_default -e "$ZIP" \
+    >"$WORK/install.log" 2>&1 || { echo "gui_screenshots.sh: install failed:" >&2
+                                     tail -n 20 "$WORK/install.log" >&2; exit 1; }
+
 # Inside the chroot: own Xvfb (display number picked by Xvfb itself), Blender, then stop
 # that Xvfb. The shots go to $WORK first and replace the ones in $OUT only on success.
 "$REPO/scripts/blender43" -- /bin/bash -c '
     set -u
     repo=$1 work=$2 size=$3; shift 3
+    export BLENDER_USER_RESOURCES=$work/user
     Xvfb -displayfd 3 -screen 0 "${size}x24" -nolisten tcp -ac +extension GLX \
         3>"$work/display" </dev/null >"$work/xvfb.log" 2>&1 &
     xpid=$!
@@ -52,9 +63,10 @@ trap 'rm -rf "$WORK"' EXIT
     export DISPLAY=":$(cat "$work/display")"
     cd "$repo"
     export TMPDIR=$work  # Blender writes quit.blend there
-    timeout 300 blender sample_blends/cornell_box.blend --factory-startup \
+    timeout 300 blender sample_blends/cornell_box.blend \
         --enable-event-simulate --python scripts/gui_screenshots.py \
-        -- "$repo" "$work" "$@" >"$work/blender.log" 2>&1
+        -- "$repo" "$work" --installed bl_ext.user_default.radiosity_bake "$@" \
+        >"$work/blender.log" 2>&1
 ' gui_screenshots "$REPO" "$WORK" "$SIZE" "${BAKE[@]}" || {
     echo "gui_screenshots.sh: Blender failed; its output:" >&2
     tail -n 40 "$WORK/blender.log" >&2 || true
