@@ -254,6 +254,9 @@ def watch():
 
 @guarded
 def shot_baked():
+    log["ray_engine"] = RAY_ENGINE
+    if ARGS.installed and RAY_ENGINE != "embree":
+        fail("the installed extension's embreex wheel did not load: the bake used " + RAY_ENGINE)
     if "gui_baking.png" not in log["shots"]:
         fail("the bake ended before a mid-bake screenshot could be taken")
     floor = bpy.data.objects["floor"].data

@@ -65,7 +65,9 @@ def test_intersect_stops_at_tfar(kind):
     tfar = np.where(np.arange(len(o)) % 3 == 0, 0.0, np.where(np.arange(len(o)) % 3 == 1,
                                                                full.t * 0.9, full.t * 1.1))
     tfar = np.where(hit, tfar, 0.0)
+    before = engine.rays_cast
     bounded = engine.intersect(o, d, tfar)
+    assert engine.rays_cast - before == np.count_nonzero(tfar > 0)  # only rays cast count
     reach = hit & (np.arange(len(o)) % 3 == 2)
     assert reach.sum() > 30 and (hit & ~reach).sum() > 60
     assert (bounded.prim[~reach] < 0).all() and np.isinf(bounded.t[~reach]).all()

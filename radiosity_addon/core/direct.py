@@ -134,9 +134,9 @@ class DirectLight:
             # balance heuristic against the cosine gather: with the light's solid-angle pdf
             # p_l = pdf_A r² / cos_e and the gather's p_g = cos_r / π, the weight
             # S p_l / (S p_l + G p_g) is 1 / (1 + geom · G / (S π pdf_A))
-            k = f32(mis_gather / (samples * np.pi))
+            g_over = f32(mis_gather / (samples * np.pi))
             pdf = np.take(pat_pdf.astype(f32), pick, axis=0)
-            geom /= 1.0 + geom * (k / np.maximum(pdf, 1e-30))
+            geom /= 1.0 + geom * (g_over / np.maximum(pdf, 1e-30))
         idx = np.flatnonzero(ok)
         if len(idx):
             start = _offset_origin(p, ng, self.eps).astype(f32)

@@ -95,13 +95,14 @@ class EmbreeEngine(RayEngine):
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)
-        self._count(n)
+        f = None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)
+        self._count(n if f is None else int(np.count_nonzero(f > 0)))  # rays bounded to
+        # nothing are not cast: Embree drops them at once, and they are not counted either
         # Embree's own dtypes: widening here would only cost memory bandwidth
         prim = np.empty(n, np.int32)
         t = np.empty(n, np.float32)
         u = np.empty(n, np.float32)
         v = np.empty(n, np.float32)
-        f = None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)
 
         def run(s: slice) -> None:
             dists = None if f is None else f[s]  # our own array: Embree may write to it
@@ -179,11 +180,11 @@ class BVHEngine(RayEngine):
         self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray | None = None
     ) -> Hits:
         n = len(origins)
-        self._count(n)
+        far = np.full(n, 1e30) if tfar is None else np.minimum(tfar, 1e30)
+        self._count(int(np.count_nonzero(far > 0)))
         prim = np.full(n, -1, np.int64)
         t = np.full(n, np.inf)
         vec = self._vector
-        far = np.full(n, 1e30) if tfar is None else np.minimum(tfar, 1e30)
         for i in range(n):
             if far[i] <= 0:
                 continue
