@@ -1,9 +1,10 @@
-"""unique_rows must be np.unique(axis=0) exactly: order, first indices and inverse."""
+"""Array helpers: unique_rows must be np.unique(axis=0) exactly (order, first indices,
+inverse); ranges must be the concatenated aranges."""
 
 import numpy as np
 import pytest
 
-from radiosity_addon.core.arrays import unique_rows
+from radiosity_addon.core.arrays import ranges, unique_rows
 
 
 @pytest.mark.parametrize("wide", [False, True])
@@ -24,3 +25,13 @@ def test_unique_rows_matches_numpy(wide):
 def test_unique_rows_of_nothing():
     u, first, inv = unique_rows(np.zeros((0, 3), np.int64))
     assert u.shape == (0, 3) and len(first) == 0 and len(inv) == 0
+
+
+def test_ranges_is_the_concatenation_of_aranges():
+    rng = np.random.default_rng(5)
+    starts = rng.integers(-50, 50, 40)
+    lengths = rng.integers(0, 6, 40)  # zero-length runs included
+    runs = [np.arange(s, s + n) for s, n in zip(starts, lengths, strict=True)]
+    expected = np.concatenate(runs)
+    assert np.array_equal(ranges(starts, lengths), expected)
+    assert len(ranges(np.zeros(0, int), np.zeros(0, int))) == 0

@@ -16,6 +16,14 @@ def sum_rows(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return out.astype(np.float64, copy=False).reshape(n, c)  # int when nothing to sum
 
 
+def ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``np.concatenate([np.arange(s, s + n) for s, n in zip(starts, lengths)])``
+    without the loop: runs of consecutive integers, one per (start, length)."""
+    lengths = np.asarray(lengths, np.int64)
+    offset = np.repeat(np.asarray(starts, np.int64) - (np.cumsum(lengths) - lengths), lengths)
+    return np.arange(int(lengths.sum())) + offset
+
+
 def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``np.unique(a, axis=0, return_index=True, return_inverse=True)`` for integer rows.
 

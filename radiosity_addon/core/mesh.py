@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .arrays import unique_rows
+from .arrays import ranges, unique_rows
 from .geometry import triangle_areas_normals
 
 QUANT = 1e-7  # position quantum (normalised units) that merges shared element vertices
@@ -162,9 +162,7 @@ def split(mesh: ElementMesh, mark: np.ndarray) -> ElementMesh:
     def slots_of(edges: np.ndarray) -> np.ndarray:
         """Every (element, edge) slot holding one of the sorted unique keys ``edges``."""
         lo = np.searchsorted(keys, edges, "left")
-        cnt = np.searchsorted(keys, edges, "right") - lo
-        pos = np.arange(cnt.sum()) + np.repeat(lo - np.cumsum(cnt) + cnt, cnt)
-        return order[pos]
+        return order[ranges(lo, np.searchsorted(keys, edges, "right") - lo)]
 
     is_split = np.zeros(flat.size, bool)
     touched = slots_of(np.unique(ek[mark]))

@@ -159,12 +159,7 @@ class BVHEngine(RayEngine):
 
     name = "mathutils-bvh"
 
-    def __init__(
-        self,
-        corners: np.ndarray,
-        threads: int = 0,
-        indexed: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> None:  # ``indexed``: the interface's; the tree is built from the corners
+    def __init__(self, corners: np.ndarray, threads: int = 0) -> None:
         from mathutils import Vector
         from mathutils.bvhtree import BVHTree
 

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .arrays import sum_rows
+from .arrays import ranges, sum_rows
 from .geometry import luminance, orthonormal_frames
 from .hemicube import POOL_MAX_RAYS, pattern_pool, pixel_samples_batch, ray_count, resolution_levels
 from .mesh import ElementMesh
@@ -45,7 +45,6 @@ class Shooter:
         self.mesh = mesh
         self.workers = max(1, workers)
         self.engine = engine
-        self.rho = reflectance
         self.two_sided = two_sided
         self.resolution = resolution
         self._levels = resolution_levels(resolution, min(MIN_RESOLUTION, resolution))
@@ -198,8 +197,7 @@ class Shooter:
         lo, hi = self._start[patch], self._start[patch + 1]
         seg_len = hi - lo
         seg = np.repeat(np.arange(len(keys)), seg_len)
-        pos = np.arange(seg_len.sum()) - np.repeat(np.cumsum(seg_len) - seg_len, seg_len)
-        return self._order[np.repeat(lo, seg_len) + pos], (keys % 2)[seg], seg
+        return self._order[ranges(lo, seg_len)], (keys % 2)[seg], seg
 
     def _unshot_of_part(self, part) -> list:
         """Each group of a part with the unshot light its patch sides send."""
@@ -270,7 +268,7 @@ class Shooter:
         first = np.cumsum(seg_len) - seg_len
         cl = seg_len[cube_of]
         row = np.repeat(np.arange(ncube), cl)
-        at = np.arange(cl.sum()) - np.repeat(np.cumsum(cl) - cl, cl) + np.repeat(first[cube_of], cl)
+        at = ranges(first[cube_of], cl)
         cdf = np.cumsum(prob)
         base = np.repeat(cdf[first] - prob[first], seg_len)  # cdf at each segment's start
         cdf_in = cdf - base  # within its segment; divided by its own end to end at exactly
