@@ -129,7 +129,8 @@ class BakeJob:
         self._prep_input()
         self._estimate_memory()
         self._it: Iterator[None] = self._run()
-        self.engine: RayEngine | None = None
+        self.engine: RayEngine | None = None  # the element mesh: what a ray hits
+        self.occluder: RayEngine | None = None  # the input triangles: whether it is blocked
         self.shooter: Shooter | None = None
 
     # -- public ------------------------------------------------------------------------
@@ -187,8 +188,9 @@ class BakeJob:
             pass
         if getattr(self, "shooter", None) is not None:
             self.shooter.close()
-        if self.engine is not None:
-            self.engine.close()
+        for engine in (self.engine, self.occluder):
+            if engine is not None:
+                engine.close()
 
     # -- setup -------------------------------------------------------------------------
     def _prep_input(self) -> None:
@@ -273,6 +275,14 @@ class BakeJob:
         st = self.settings
         sel = np.nonzero(self.valid & (self.flags & SceneInput.OCCLUDER > 0))[0]
         self._sel = sel
+        # shadow rays need no element: they are cast against the input triangles, fewer
+        # than the elements that subdivide them (on the small Cornell box 8k against 30k,
+        # 19 % faster per ray), and the refinement needs no engine of its own
+        self.occluder = make_engine(
+            self.corners_in[sel],
+            self._engine_threads(),
+            indexed=(self.scene.vertices, self.tris[sel]),
+        )
         mesh = build_elements(self.corners_in[sel], self.groups[sel], self.h, self.h_patch)
         yield
         self._enter("refining")
@@ -320,31 +330,27 @@ class BakeJob:
         """Split elements where direct light, exact at their vertices, varies by more than
         the threshold; then close T-junctions. Returns (mesh, changed)."""
         st = self.settings
-        engine = make_engine(
-            mesh.corners, self._engine_threads(), indexed=(mesh.vertices, mesh.tris)
+        rho, emit, _ = self._element_props(mesh)
+        direct = DirectLight(
+            self.occluder,
+            Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit),
+            self.scene.lights,
+            EPS,
         )
-        try:
-            rho, emit, _ = self._element_props(mesh)
-            direct = DirectLight(
-                engine,
-                Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit),
-                self.scene.lights,
-                EPS,
+        smp = element_vertex_samples(mesh, rho, emit)
+        lum = np.zeros(len(smp))
+
+        def work(sl: slice, rng: np.random.Generator) -> None:
+            e = direct.irradiance(
+                smp.position[sl], smp.normal[sl], smp.geo_normal[sl], REFINE_LIGHT_SAMPLES, rng
             )
-            smp = element_vertex_samples(mesh, rho, emit)
-            lum = np.zeros(len(smp))
+            lum[sl] = luminance(smp.reflectance[sl] * e / np.pi)
 
-            def work(sl: slice, rng: np.random.Generator) -> None:
-                e = direct.irradiance(
-                    smp.position[sl], smp.normal[sl], smp.geo_normal[sl], REFINE_LIGHT_SAMPLES, rng
-                )
-                lum[sl] = luminance(smp.reflectance[sl] * e / np.pi)
-
-            yield from self._in_chunks(len(smp), 4096, work)
-        finally:
-            engine.close()
-            # the refinement's own engine: its shadow rays count among the bake's
-            self.stats["refine_rays"] = self.stats.get("refine_rays", 0) + engine.rays_cast
+        rays0 = self.occluder.rays_cast
+        yield from self._in_chunks(len(smp), 4096, work)
+        self.stats["refine_rays"] = (
+            self.stats.get("refine_rays", 0) + self.occluder.rays_cast - rays0
+        )
         v = lum[mesh.tris]
         floor = 0.02 * max(float(np.mean(lum)), 1e-30)
         jump = (v.max(axis=1) - v.min(axis=1)) / (v.max(axis=1) + floor)
@@ -381,7 +387,7 @@ class BakeJob:
             workers=self._workers(),
         )
         self.emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit)
-        self.direct = DirectLight(self.engine, self.emitters, self.scene.lights, EPS)
+        self.direct = DirectLight(self.occluder, self.emitters, self.scene.lights, EPS)
         self.sample_vertex = match_vertices(mesh, self.samples.group, self.samples.vertex_position)
         self.stats.update(
             elements=len(mesh),
@@ -532,7 +538,7 @@ class BakeJob:
         )
         smp = self.samples
         t_g = time.perf_counter()
-        rays0 = self.engine.rays_cast
+        rays0 = self._rays_cast()
         direct, indirect, hmean = yield from self._gather_at(gatherer, smp, 0.7, 0.3)
         indirect = smooth_indirect(
             indirect,
@@ -544,20 +550,20 @@ class BakeJob:
         )
         out = smp.emission + smp.reflectance * (direct + indirect)
         self.stats["gather_seconds"] = time.perf_counter() - t_g
-        self.stats["gather_rays"] = self.engine.rays_cast - rays0
+        self.stats["gather_rays"] = self._rays_cast() - rays0
         corner = np.where(self.corner_sample[..., None] >= 0, out[self.corner_sample], 0.0)
         if self.element_output:
             esmp = element_vertex_samples(mesh, self.rho_e, self.emit_e)
-            rays1 = self.engine.rays_cast
+            rays1 = self._rays_cast()
             ed, ei, _ = yield from self._gather_at(gatherer, esmp, 0.95, 0.05)
-            self.stats["element_gather_rays"] = self.engine.rays_cast - rays1
+            self.stats["element_gather_rays"] = self._rays_cast() - rays1
             ev_rad = esmp.emission + esmp.reflectance * (ed + ei)
         else:
             ev_rad = self.emit_e_vertex(vr)
         self.stats.update(
             shots=sh.shots,
             samples=len(smp),
-            rays=self.engine.rays_cast + self.stats.get("refine_rays", 0),
+            rays=self._rays_cast(),
             seconds=time.perf_counter() - self.t0,
         )
         self.close()
@@ -599,12 +605,18 @@ class BakeJob:
         keeps both cores busy; a new chunk starts the moment one ends, so no core waits
         for the slower of a pair. One generator per chunk, drawn in order: the same seed
         gives the same bake however the threads interleave."""
-        starts = list(range(0, n, chunk))
+        # equal chunks of at most ``chunk``, a multiple of WORKERS of them: with nine of
+        # 512 and a stub, the gather's last chunk ran alone for 10 % of the stage.
+        # WORKERS, not the cores, so that a seed gives the same bake on any machine.
+        k = -(-n // chunk)
+        k += -k % WORKERS
+        edges = sorted({n * i // k for i in range(k + 1)}) if n else []
+        starts = edges[:-1]
         seeds = self.rng.integers(0, 2**63, size=len(starts))
         workers = self._workers()
 
         def run(k: int) -> None:
-            work(slice(starts[k], starts[k] + chunk), np.random.default_rng(seeds[k]))
+            work(slice(edges[k], edges[k + 1]), np.random.default_rng(seeds[k]))
 
         with ThreadPoolExecutor(workers) as pool:
             flying = {pool.submit(run, k) for k in range(min(workers, len(starts)))}
@@ -619,8 +631,12 @@ class BakeJob:
                     flying.add(pool.submit(run, queued))
                     queued += 1
                 if start is not None:
-                    self.fraction = start + span * min(1.0, finished * chunk / max(n, 1))
+                    self.fraction = start + span * min(1.0, finished / max(len(starts), 1))
                 yield
+
+    def _rays_cast(self) -> int:
+        """Rays cast so far by both engines."""
+        return sum(e.rays_cast for e in (self.engine, self.occluder) if e is not None)
 
     def _workers(self) -> int:
         """Threads that build, cast and sum chunks or shooting parts side by side."""
