@@ -32,6 +32,10 @@ class Emitters:
     radiance: np.ndarray  # (K, 3)
     cdf: np.ndarray  # (K,) cumulative probability of choosing each element
     prob_area: np.ndarray  # (E,) for every element: P(choose it) / area (0 if not an emitter)
+    # what every emitter shares, or None: the one normal of a flat light, and the radiance
+    # per unit pdf of lights of one colour (sampled by power, L / pdf is then the same)
+    common_normal: np.ndarray | None = None
+    common_weight: np.ndarray | None = None
 
     @classmethod
     def from_elements(cls, corners, normal, area, radiance) -> Emitters:
@@ -45,7 +49,14 @@ class Emitters:
             cdf[-1] = 1.0
         else:
             cdf = np.zeros(0)
-        return cls(idx, corners[idx], normal[idx], area[idx], radiance[idx], cdf, prob_area)
+        nrm, rad = normal[idx], radiance[idx]
+        weight = rad / np.maximum(prob_area[idx], 1e-300)[:, None]
+        common_n = nrm[0] if len(idx) and np.ptp(nrm, axis=0).max() <= 1e-12 else None
+        same = len(idx) and np.ptp(weight, axis=0).max() <= 1e-12 * np.abs(weight).max()
+        common_w = weight[0] if same else None
+        return cls(
+            idx, corners[idx], nrm, area[idx], rad, cdf, prob_area, common_n, common_w
+        )
 
     def __len__(self) -> int:
         return len(self.index)
@@ -125,7 +136,10 @@ class DirectLight:
         d = np.take(pat_y.astype(f32), pick, axis=0) - p32[:, None]  # (m, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
         dn = np.matmul(d, n.astype(f32)[:, :, None])[..., 0]  # r·cos at the receiver
-        de = -np.einsum("msj,msj->ms", d, np.take(pat_n.astype(f32), pick, axis=0))
+        if em.common_normal is not None:  # one flat light: no per-ray normal to gather
+            de = -np.matmul(d, em.common_normal.astype(f32))
+        else:
+            de = -np.einsum("msj,msj->ms", d, np.take(pat_n.astype(f32), pick, axis=0))
         ok = (dn > 0) & (de > 0) & (r2 > f32(self.eps) ** 2)
         if np.abs(n - ng).max() > 1e-6:
             ok &= np.matmul(d, ng.astype(f32)[:, :, None])[..., 0] > 0
@@ -145,6 +159,8 @@ class DirectLight:
             o = np.take(start, idx // samples, axis=0)
             blocked = self.engine.occluded(o, w, rr * (1.0 - 1e-4) - 2 * self.eps)
             geom.reshape(-1)[idx[blocked]] = 0.0
+        if em.common_weight is not None:  # lights of one colour: L / pdf is one value
+            return geom.sum(axis=1, dtype=float)[:, None] * em.common_weight / samples
         lum = np.take(pat_l.astype(f32), pick, axis=0)  # (m, S, 3) radiance / pdf
         return np.matmul(geom[:, None, :], lum)[:, 0].astype(float) / samples
 

@@ -67,9 +67,13 @@ class Shooter:
                 np.broadcast_to(self._rho_w[:, None, :], (e, 2, 3))
             )
         c = mesh.corners
-        self._axes32 = np.stack([c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], 1).astype(
-            np.float32
-        )
+        # per element side: the ray origin at corner 0 (already off the surface on that
+        # side) and the two edges, so that an origin is one take and one small product
+        axes = np.stack([c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]], 1)
+        axes = np.repeat(axes[:, None], 2, axis=1)  # (E, 2 sides, 3, 3)
+        axes[:, 0, 0] += eps * mesh.normal
+        axes[:, 1, 0] -= eps * mesh.normal
+        self._axes32 = axes.reshape(-1, 3, 3).astype(np.float32)
         self.unshot = np.zeros((e, 2, 3))  # per element side; patches pick, elements shoot
         order = np.argsort(mesh.patch, kind="stable")
         self._order = order
@@ -134,37 +138,57 @@ class Shooter:
         parts = _parts(plan, PARTS)  # not per worker: the same bake on any core count
         seeds = self.rng.integers(0, 2**63, size=len(parts))
         if self._pool is None and self.workers > 1:
-            self._pool = ThreadPoolExecutor(self.workers)
-        # what each shot sends is read before any of it is zeroed or lands: each part
-        # reads its own on its worker, and the chosen sides are zeroed once all have
+            # a thread per part: each waits for the part before it to land (_run_parts)
+            self._pool = ThreadPoolExecutor(max(self.workers, PARTS))
         if self.workers == 1:  # one core: part after part on this thread
             shots = [self._unshot_of_part(part) for part in parts]
             self._zero(shots)
             for a in zip(shots, seeds, strict=True):
                 self._land(*self._shoot_part(*a))
         else:
-            shots: list = [None] * len(parts)
-            read = [threading.Event() for _ in parts]
+            self._run_parts(parts, seeds)
+        self._power = None
+        self.shots += len(plan)
+        return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
 
-            def run(i: int):
+    def _run_parts(self, parts: list, seeds: np.ndarray) -> None:
+        """Shoot the parts of a batch on the worker threads, which also zero and land what
+        they shoot: the main thread only waits, and never competes with them for the GIL.
+
+        What each shot sends is read before any of it is zeroed or lands: each part
+        reads its own, the first zeroes every chosen side once all have read, and the
+        parts land in order (each after the one before it), so that a seed gives the
+        same sums however the threads interleave."""
+        shots: list = [None] * len(parts)
+        read = [threading.Event() for _ in parts]
+        landed = [threading.Event() for _ in parts]
+        failed = threading.Event()
+
+        def run(i: int) -> None:
+            try:
                 try:
                     shots[i] = self._unshot_of_part(parts[i])
                 finally:
                     read[i].set()
-                return self._shoot_part(shots[i], seeds[i])
+                if i == 0:
+                    for ev in read:
+                        ev.wait()
+                    if any(s is None for s in shots):
+                        return  # another part could not read: its error surfaces
+                    self._zero(shots)
+                out = self._shoot_part(shots[i], seeds[i])
+                if i > 0:
+                    landed[i - 1].wait()
+                if not failed.is_set():
+                    self._land(*out)
+            except BaseException:
+                failed.set()
+                raise
+            finally:
+                landed[i].set()  # on failure too: no later part waits forever
 
-            flying = [self._pool.submit(run, i) for i in range(len(parts))]
-            for ev in read:
-                ev.wait()
-            if any(part is None for part in shots):
-                for f in flying:
-                    f.result()  # the worker's exception surfaces here
-            self._zero(shots)
-            for f in flying:  # in order, so that a seed gives the same sums (a part is
-                self._land(*f.result())  # reflected on its worker: landing is a few adds)
-        self._power = None
-        self.shots += len(plan)
-        return sum(int(g[2].sum()) * ray_count(g[0]) for part in parts for g in part)
+        for f in [self._pool.submit(run, i) for i in range(len(parts))]:
+            f.result()  # a worker's exception surfaces here
 
     def close(self) -> None:
         if self._pool is not None:
@@ -214,7 +238,9 @@ class Shooter:
     def _unshot_of(self, keys: np.ndarray):
         """The elements of patch sides ``keys``, their sides, key index, and unshot flux."""
         elems, esides, seg = self._elements_of(keys)
-        flux = self.unshot.reshape(-1, 3)[2 * elems + esides] * self.mesh.area[elems, None]
+        # np.take, not fancy indexing: several times faster on rows, and it frees the GIL
+        flux = np.take(self.unshot.reshape(-1, 3), 2 * elems + esides, axis=0)
+        flux *= np.take(self.mesh.area, elems)[:, None]
         return elems, esides, seg, flux
 
     def _shoot_part(self, part, seed):
@@ -257,7 +283,7 @@ class Shooter:
         shuffle for fresh cubes; a random cyclic turn of the pool cube's own random pixel
         order for pooled ones)."""
         res, keys, cubes, total = group
-        elems, _, seg, flux = unshot  # see _unshot_of
+        elems, esides, seg, flux = unshot  # see _unshot_of
         w = luminance(flux)
         wsum = np.bincount(seg, w, minlength=len(keys))
         prob = w / wsum[seg]
@@ -300,7 +326,7 @@ class Shooter:
             pat = rng.integers(0, len(pool_dirs), ncube)
             local = np.take(pool_dirs, pat, axis=0)  # (C, n, 3)
             ff = np.take(pool_ff, pat, axis=0)
-        e = np.take(elems, pick)
+        e = np.take(2 * elems + esides, pick)  # the element side each origin is on
         uv = rng.random((2, len(e)), dtype=np.float32)
         # uniform points: (u, v) folded into the triangle, on corner 0 + the two edges,
         # as weights (1, u, v) of the rows of the corner + edges table
@@ -321,8 +347,7 @@ class Shooter:
         c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
         frame = np.stack([c * t + si * s, c * s - si * t, cn], axis=1).astype(np.float32)
         world = np.matmul(local, frame).reshape(-1, 3)
-        origin = pts + np.repeat((cn * self.eps).astype(np.float32), n, axis=0)
-        return origin, world, energy
+        return pts, world, energy
 
     def _land(self, hit: np.ndarray | None, gained) -> None:
         """Add what a part reflected: ``gained`` = (radiance, its luminance power) of
