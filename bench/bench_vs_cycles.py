@@ -402,6 +402,7 @@ def worker_bake(scene_path: str, preset_json: str, out_path: str, embree: bool) 
     }
     if embree:
         out["embree"] = raw_embree(res.element_vertices, res.element_triangles)
+        out["embree"].update(replayed_embree(sc, settings, int(res.stats["rays"])))
     np.save(out_path + ".npy", res.corner_radiance)
     with open(out_path, "w") as f:
         json.dump(out, f)
@@ -453,6 +454,81 @@ def raw_embree(vertices: np.ndarray, tris: np.ndarray, n: int = EMBREE_RAYS) -> 
             out[f"{label}_{nthreads}t_mrays_s"] = n / best / 1e6
             out[f"{label}_hit_fraction"] = hits / n
     out["threads"] = threads
+    return out
+
+
+REPLAY_RAYS = 8_000_000  # at most about this many of a bake's rays are kept to replay
+
+
+def replayed_embree(sc, settings, rays: int) -> dict:
+    """Rays/s of embreex alone on the bake's own rays: the bake is run again with every
+    engine query recorded (each call kept with probability REPLAY_RAYS / rays, so that
+    the mix of queries is the bake's), then the recorded rays are cast again through the
+    same Embree scenes with nothing around them, in the engines' 32k-ray chunks over a
+    thread pool. Against this, the solver's rays/s is its overhead alone: random rays
+    (raw_embree) are slower than a bake's, which start on surfaces and often escape."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import radiosity_addon.core.raycast as raycast
+    from radiosity_addon.core.job import bake
+
+    keep = min(1.0, REPLAY_RAYS / max(rays, 1))
+    rng = np.random.default_rng(0)
+    calls = []
+    patched = {}
+    for kind in ("intersect", "first_hit", "occluded"):
+        original = getattr(raycast.EmbreeEngine, kind)
+        patched[kind] = original
+
+        def record(self, origins, dirs, *args, _original=original, _kind=kind):
+            if rng.random() < keep:
+                tfar = args[0] if args else None
+                calls.append((_kind, self._scene, np.array(origins, np.float32),
+                              np.array(dirs, np.float32),
+                              None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
+            return _original(self, origins, dirs, *args)
+
+        setattr(raycast.EmbreeEngine, kind, record)
+    try:
+        bake(sc, settings)
+    finally:
+        for kind, original in patched.items():
+            setattr(raycast.EmbreeEngine, kind, original)
+    jobs, counts = [], {"intersect": 0, "first_hit": 0, "occluded": 0}
+    chunk = raycast.CHUNK
+    for kind, scene, o, d, tfar in calls:
+        if tfar is not None:  # rays bounded to nothing are not cast (nor counted)
+            cast = tfar > 0
+            o, d, tfar = o[cast], d[cast], tfar[cast]
+        counts[kind] += len(o)
+        for i in range(0, len(o), chunk):
+            jobs.append((kind, scene, o[i:i + chunk], d[i:i + chunk],
+                         None if tfar is None else tfar[i:i + chunk]))
+
+    def cast_one(job):
+        kind, scene, o, d, tfar = job
+        if kind == "occluded":
+            scene.run(o, d, dists=tfar.copy(), query="OCCLUDED")
+        elif kind == "first_hit":
+            scene.run(o, d, output=0)
+        else:
+            scene.run(o, d, dists=None if tfar is None else tfar.copy(), output=1)
+
+    total = sum(counts.values())
+    out = {"replay_rays": total, "replay_kinds": counts}
+    threads = os.cpu_count() or 1
+    for nthreads in sorted({1, threads}):
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            if nthreads == 1:
+                for job in jobs:
+                    cast_one(job)
+            else:
+                with ThreadPoolExecutor(nthreads) as pool:
+                    list(pool.map(cast_one, jobs))
+            best = min(best, time.perf_counter() - t0)
+        out[f"replay_{nthreads}t_mrays_s"] = total / best / 1e6
     return out
 
 
@@ -616,9 +692,11 @@ def bench_scene(name: str, presets: dict, args, log=print) -> dict:
             }
             if "embree" in first:
                 result["embree_raw"] = first["embree"]
+                em = first["embree"]
                 entry["fraction_of_raw_embree"] = (
-                    entry["mrays_per_s"] / first["embree"][
-                        f"intersect_{first['embree']['threads']}t_mrays_s"])
+                    entry["mrays_per_s"] / em[f"intersect_{em['threads']}t_mrays_s"])
+                entry["fraction_of_replayed_embree"] = (
+                    entry["mrays_per_s"] / em[f"replay_{em['threads']}t_mrays_s"])
             ours[pname] = entry
     result["radiosity"] = ours
     return result
@@ -690,14 +768,22 @@ def table(results: dict) -> str:
         if em:
             th = em["threads"]
             o = r["radiosity"]["default"]
+            kinds = em.get("replay_kinds", {})
+            mix = ", ".join(f"{100 * v / max(em.get('replay_rays', 1), 1):.0f} % {k}"
+                            for k, v in kinds.items())
             lines.append(
-                f"Raw embreex on the {em['elements']:,}-element mesh, random rays: intersect "
-                f"{em[f'intersect_{th}t_mrays_s']:.2f} Mrays/s ({th} threads; "
-                f"{em['intersect_1t_mrays_s']:.2f} on 1), occluded "
-                f"{em[f'occluded_{th}t_mrays_s']:.2f} Mrays/s. Solver (default): "
-                f"{o['mrays_per_s']:.2f} Mrays/s over the whole bake "
-                f"({100 * o['fraction_of_raw_embree']:.0f} % of raw intersect); shooting "
-                f"{o['mrays_per_s_shooting']:.2f}, final gather {o['mrays_per_s_gather']:.2f}.")
+                f"Solver (default): {o['mrays_per_s']:.2f} Mrays/s over the whole bake; "
+                f"shooting {o['mrays_per_s_shooting']:.2f}, final gather "
+                f"{o['mrays_per_s_gather']:.2f}. Embreex alone on the bake's own rays "
+                f"(replayed, {mix}): {em.get(f'replay_{th}t_mrays_s', float('nan')):.2f} "
+                f"Mrays/s on {th} threads ({em.get('replay_1t_mrays_s', float('nan')):.2f} "
+                f"on 1), so the solver runs at "
+                f"**{100 * o.get('fraction_of_replayed_embree', float('nan')):.0f} %** of it. "
+                f"On random rays in the bounding box of the {em['elements']:,}-element mesh "
+                f"embreex does {em[f'intersect_{th}t_mrays_s']:.2f} Mrays/s intersect "
+                f"({em['intersect_1t_mrays_s']:.2f} on 1), "
+                f"{em[f'occluded_{th}t_mrays_s']:.2f} occluded: the solver is "
+                f"{100 * o['fraction_of_raw_embree']:.0f} % of that intersect figure.")
             lines.append("")
     return "\n".join(lines)
 

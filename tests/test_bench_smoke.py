@@ -99,3 +99,20 @@ def test_quick_run_writes_table(tmp_path):
     table = (out / "results.md").read_text()
     assert "| Radiosity Bake default |" in table and "| Cycles 16 spp |" in table
     assert (out / "bench_error_vs_time.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_replay_recasts_every_ray_the_bake_cast():
+    """The throughput baseline: with room for all of them, the replay holds exactly the
+    rays the bake counted (the mix of queries is the bake's), and casts them again."""
+    pytest.importorskip("embreex")
+    from scenes import cornell_box
+
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.settings import BakeSettings
+
+    settings = BakeSettings(max_element_size=0.1, gather_rays=32, light_samples=16)
+    rays = bake(cornell_box(cuts=4), settings).stats["rays"]
+    out = bvc.replayed_embree(cornell_box(cuts=4), settings, rays)
+    assert out["replay_rays"] == rays
+    assert all(out["replay_kinds"][k] > 0 for k in ("intersect", "first_hit", "occluded"))
+    assert out["replay_1t_mrays_s"] > 0
