@@ -23,7 +23,10 @@ class BakeSettings:
     convergence: float = 1e-4
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
-    light_samples: int = 512  # shadow rays per output point and emitter group
+    # shadow rays per output point and emitter group. 1024, not 512: the direct light's
+    # noise is most of the error, and shadow rays are the bake's cheapest (Cornell box:
+    # 1.62 → 1.29 % for 5 % more time; dense box 1.50 → 1.25 % for 23 %)
+    light_samples: int = 1024
     gather_rays: int = 512  # final-gather rays per output point (indirect light)
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees
