@@ -4,9 +4,9 @@ Quantities are outgoing *radiance* per element side, L = B / π (Lambertian), so
 shooting update ΔB_j += ρ_j ΔB_i F_ij A_i / A_j holds unchanged for L. Each element has a
 front (0) and a back (1) side; only two-sided elements ever light their back.
 Shots are batched: the patches with the largest unshot power ΔL·A are shot together in
-one ray batch (≥ 64k rays), split into two parts that worker threads build, cast and sum
-on their own (numpy on one part overlaps Embree on the other: both release the GIL). The
-unshot light is read before any of it lands, so the result is that of one batch.
+one ray batch (≥ 64k rays), split into two parts that worker threads build, cast, sum
+and land on their own (numpy on one part overlaps Embree on the other: both release the
+GIL). The unshot light is read before any of it lands, so the result is that of one batch.
 (Letting a whole batch fly while the next is chosen doubled the shots: the next choice
 cannot see what is about to land.)
 """
