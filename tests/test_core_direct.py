@@ -206,3 +206,32 @@ def test_element_output_gathers_at_the_refined_vertices():
     while not plain.step(1.0):
         pass
     assert "element_gather_rays" not in plain.result().stats
+
+
+def test_soft_sun_penumbra_is_the_visible_part_of_its_disk():
+    """A sun of angular diameter α straight overhead, a half-plane x < 0 at height h over
+    the receivers: at x the light through the edge is the part of the sun's disk (radius
+    r = tan(α/2) in the tangent plane) with offset a ≥ -x/h, a circular segment."""
+    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.raycast import make_engine
+
+    alpha, h = 0.2, 1.0
+    r = np.tan(alpha / 2)
+    blocker = np.array(
+        [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
+    )
+    engine = make_engine(blocker)
+    z3 = np.zeros((0, 3))
+    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
+    sun = SunLight(np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0, 1.0]), angle=alpha)
+    direct = DirectLight(engine, none, [sun], 1e-6)
+    x = np.linspace(-1.5 * r * h, 1.5 * r * h, 61)
+    p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
+    e = direct.irradiance(p, up, up, 4096, np.random.default_rng(3))[:, 0]
+    open_sky = direct.irradiance(p + [0, 0, 2 * h], up, up, 4096, np.random.default_rng(4))[:, 0]
+    c = np.clip(-x / h, -r, r)
+    segment = (r * r * np.arccos(c / r) - c * np.sqrt(r * r - c * c)) / (np.pi * r * r)
+    # cos over the cone varies by < 0.5 %; 1024 stratified directions per point
+    np.testing.assert_allclose(e / open_sky, segment, atol=0.01)
+    assert e[0] == 0.0 and e[-1] == pytest.approx(open_sky[-1])

@@ -184,7 +184,7 @@ class DirectLight:
         idx = np.nonzero(ok)[0]
         vis = ok.copy()
         if len(idx):
-            o = np.repeat(origin, count, axis=0)[idx]
+            o = np.take(origin, idx // count, axis=0)
             vis[idx[self.engine.occluded(o, w[idx], dist[idx] - 2 * self.eps)]] = False
         return vis
 
@@ -221,23 +221,36 @@ class DirectLight:
 
     def _sun(self, light, p, n, ng, samples, rng):
         m = len(p)
+        f32 = np.float32
         d0 = normalize(np.asarray(light.direction, float))
         count = 1 if light.angle <= 0 else max(1, samples // 4)
         if count == 1:
-            w = np.repeat(d0[None], m, axis=0)
+            w = np.broadcast_to(d0.astype(f32), (m, 1, 3))
         else:
+            # a few stratified sets of directions in the sun's cone per call, each point
+            # one of them (as for emitters): the directions do not depend on the point,
+            # and building them per ray cost more than the shadow rays themselves
+            npat = min(m, LIGHT_PATTERNS)
+            uv = stratified_2d(count, rng, npat)  # (P, count, 2)
             t, s = orthonormal_frames(d0[None])
-            uv = rng.random((m * count, 2))
-            rad = np.tan(light.angle / 2) * np.sqrt(uv[:, 0])
-            ang = 2 * np.pi * uv[:, 1]
-            w = normalize(d0 + t * (rad * np.cos(ang))[:, None] + s * (rad * np.sin(ang))[:, None])
-        pr = np.repeat(p, count, axis=0)
-        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
-        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
+            rad = np.tan(light.angle / 2) * np.sqrt(uv[..., 0:1])  # uniform on the disk
+            ang = 2 * np.pi * uv[..., 1:2]
+            pat = normalize(d0 + t * (rad * np.cos(ang)) + s * (rad * np.sin(ang)))
+            w = np.take(pat.astype(f32), rng.permutation(m) % npat, axis=0)  # (m, count, 3)
+        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
+        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
         ok = (cos_r > 0) & (cos_g > 0)
-        vis = self._visible(_offset_origin(p, ng, self.eps), count, w, np.full(len(pr), np.inf), ok)
-        e = np.where(vis, cos_r, 0.0)
-        return e.reshape(m, count).mean(axis=1)[:, None] * np.asarray(light.irradiance, float)
+        e = np.where(ok, cos_r, f32(0))
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            start = _offset_origin(p, ng, self.eps).astype(f32)
+            blocked = self.engine.occluded(
+                np.take(start, idx // count, axis=0),
+                np.take(w.reshape(-1, 3), idx, axis=0),
+                np.full(len(idx), np.inf, f32),
+            )
+            e.reshape(-1)[idx[blocked]] = 0.0
+        return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.irradiance, float)
 
     def _area(self, light: AreaLight, p, n, ng, samples, rng):
         m = len(p)
