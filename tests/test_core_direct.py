@@ -235,3 +235,37 @@ def test_soft_sun_penumbra_is_the_visible_part_of_its_disk():
     # cos over the cone varies by < 0.5 %; 1024 stratified directions per point
     np.testing.assert_allclose(e / open_sky, segment, atol=0.01)
     assert e[0] == 0.0 and e[-1] == pytest.approx(open_sky[-1])
+
+
+def test_area_light_behind_an_edge_is_its_visible_part():
+    """A 1×1 area light at height H over receivers, a half-plane x < 0 at H/2 between
+    them: from (x, 0, 0) the light shows its part X ≥ -x, whose irradiance is π L F with F
+    the rectangle form factor (signed sums of the corner formula)."""
+    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.raycast import make_engine
+
+    H, L = 1.0, 2.0
+    h = H / 2
+    blocker = np.array(
+        [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
+    )
+    z3 = np.zeros((0, 3))
+    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
+    light = AreaLight(
+        np.array([0, 0, H]), np.array([0, 0, -1.0]), np.array([1.0, 0, 0]),
+        np.array([0, 1.0, 0]), 1.0, 1.0, np.array([L] * 3),
+    )
+    direct = DirectLight(make_engine(blocker), none, [light], 1e-6)
+    x = np.linspace(-0.7, 0.7, 29)
+    p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
+    e = direct.irradiance(p, up, up, 4096, np.random.default_rng(5))[:, 0]
+
+    def g(a, b):  # signed corner form factor: the kernel integrated from (0, 0) to (a, b)
+        return np.sign(a) * np.sign(b) * rect_corner_ff(np.abs(a), np.abs(b), H)
+
+    x0 = np.clip(-x, -0.5, 0.5) - x  # visible X ∈ [max(-0.5, -x), 0.5], relative to x
+    x1 = 0.5 - x
+    f = g(x1, 0.5) - g(x0, 0.5) - g(x1, -0.5) + g(x0, -0.5)
+    np.testing.assert_allclose(e, np.pi * L * f, atol=0.01 * np.pi * L * f.max())
+    assert e[0] == 0.0 and f[-1] > 0.1

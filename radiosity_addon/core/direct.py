@@ -179,45 +179,56 @@ class DirectLight:
         return gather * p_bsdf / (gather * p_bsdf + light_samples * p_light)
 
     # -- light sources -----------------------------------------------------------------
-    def _visible(self, origin, count, w, dist, ok):
-        """Shadow rays from the offset ``origin`` of each point (``count`` rays per point)."""
-        idx = np.nonzero(ok)[0]
+    def _shadow(self, p, ng, w, dist, ok):
+        """(m, k) ``ok`` and not blocked: shadow rays from each point's offset origin along
+        its k unit directions ``w`` (m, k, 3), blocked before ``dist`` (m, k)."""
+        k = ok.shape[1]
+        idx = np.flatnonzero(ok)
         vis = ok.copy()
         if len(idx):
-            o = np.take(origin, idx // count, axis=0)
-            vis[idx[self.engine.occluded(o, w[idx], dist[idx] - 2 * self.eps)]] = False
+            start = _offset_origin(p, ng, self.eps).astype(np.float32)
+            blocked = self.engine.occluded(
+                np.take(start, idx // k, axis=0),
+                np.take(w.reshape(-1, 3), idx, axis=0),
+                np.take(dist.reshape(-1), idx) - 2 * self.eps,
+            )
+            vis.reshape(-1)[idx[blocked]] = False
         return vis
 
     def _light(self, light, p, n, ng, samples, rng):
         m = len(p)
         if isinstance(light, SunLight):
             return self._sun(light, p, n, ng, samples, rng)
-        if isinstance(light, (PointLight, SpotLight)):
-            count = 1 if light.radius <= 0 else max(1, samples // 4)
-            c = np.asarray(light.position, float)
-            pr = np.repeat(p, count, axis=0)
-            to_c = c - pr
-            if light.radius > 0:
-                wc = normalize(to_c)
-                t, s = orthonormal_frames(wc)
-                uv = rng.random((len(pr), 2))
-                rad = light.radius * np.sqrt(uv[:, 0])
-                ang = 2 * np.pi * uv[:, 1]
-                to_c = to_c + t * (rad * np.cos(ang))[:, None] + s * (rad * np.sin(ang))[:, None]
-            dist = np.linalg.norm(to_c, axis=1)
-            w = to_c / np.maximum(dist, 1e-30)[:, None]
-            cos_r = np.einsum("ij,ij->i", w, np.repeat(n, count, axis=0))
-            cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, count, axis=0))
-            ok = (cos_r > 0) & (cos_g > 0) & (dist > self.eps)
-            e = np.where(ok, cos_r / np.maximum(dist * dist, 1e-30), 0.0)
-            if isinstance(light, SpotLight):
-                e = e * spot_factor(light, -w)
-                ok &= e > 0
-            e = e * self._visible(_offset_origin(p, ng, self.eps), count, w, dist, ok)
-            return (e.reshape(m, count).mean(axis=1))[:, None] * np.asarray(light.intensity, float)
         if isinstance(light, AreaLight):
             return self._area(light, p, n, ng, samples, rng)
-        raise TypeError(f"unknown light {type(light).__name__}")
+        if not isinstance(light, (PointLight, SpotLight)):
+            raise TypeError(f"unknown light {type(light).__name__}")
+        f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
+        vec = (np.asarray(light.position, float) - p).astype(f32)[:, None, :]  # to the centre
+        if light.radius > 0:
+            # points on the light's disk facing each receiver (Cycles' sphere light), from
+            # a few stratified sets per call: one frame per point, none per ray
+            count = max(1, samples // 4)
+            t, s = orthonormal_frames(normalize(vec[:, 0].astype(float)))
+            npat = min(m, LIGHT_PATTERNS)
+            uv = stratified_2d(count, rng, npat)  # (P, count, 2)
+            rad = light.radius * np.sqrt(uv[..., 0])
+            ang = 2 * np.pi * uv[..., 1]
+            disk = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
+            dk = np.take(disk.astype(f32), rng.permutation(m) % npat, axis=0)  # (m, count, 2)
+            t, s = t.astype(f32)[:, None], s.astype(f32)[:, None]
+            vec = vec + (dk[..., 0:1] * t + dk[..., 1:2] * s)
+        dist = np.sqrt(np.einsum("mkj,mkj->mk", vec, vec))
+        w = vec / np.maximum(dist, f32(1e-30))[..., None]
+        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
+        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
+        ok = (cos_r > 0) & (cos_g > 0) & (dist > self.eps)
+        e = np.where(ok, cos_r / np.maximum(dist * dist, f32(1e-30)), f32(0))
+        if isinstance(light, SpotLight):
+            e = e * spot_factor(light, -w)
+            ok &= e > 0
+        e = e * self._shadow(p, ng, w, dist, ok)
+        return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.intensity, float)
 
     def _sun(self, light, p, n, ng, samples, rng):
         m = len(p)
@@ -240,42 +251,37 @@ class DirectLight:
         cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
         cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
         ok = (cos_r > 0) & (cos_g > 0)
-        e = np.where(ok, cos_r, f32(0))
-        idx = np.flatnonzero(ok)
-        if len(idx):
-            start = _offset_origin(p, ng, self.eps).astype(f32)
-            blocked = self.engine.occluded(
-                np.take(start, idx // count, axis=0),
-                np.take(w.reshape(-1, 3), idx, axis=0),
-                np.full(len(idx), np.inf, f32),
-            )
-            e.reshape(-1)[idx[blocked]] = 0.0
+        far = np.broadcast_to(np.float32(np.inf), ok.shape)
+        e = np.where(self._shadow(p, ng, w, far, ok), cos_r, f32(0))
         return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.irradiance, float)
 
     def _area(self, light: AreaLight, p, n, ng, samples, rng):
         m = len(p)
-        uv = stratified_2d(samples, rng, m).reshape(-1, 2)
+        # a few stratified point sets on the light per call, each receiver one of them
+        npat = min(m, LIGHT_PATTERNS)
+        uv = stratified_2d(samples, rng, npat)  # (P, S, 2)
         au = np.asarray(light.axis_u, float)
         av = np.asarray(light.axis_v, float)
         if light.shape == "DISK":
-            r = np.sqrt(uv[:, 0]) * 0.5
-            a = 2 * np.pi * uv[:, 1]
+            r = np.sqrt(uv[..., 0]) * 0.5
+            a = 2 * np.pi * uv[..., 1]
             x, y = r * np.cos(a) * light.size_u, r * np.sin(a) * light.size_v
             area = np.pi * 0.25 * light.size_u * light.size_v
         else:
-            x = (uv[:, 0] - 0.5) * light.size_u
-            y = (uv[:, 1] - 0.5) * light.size_v
+            x = (uv[..., 0] - 0.5) * light.size_u
+            y = (uv[..., 1] - 0.5) * light.size_v
             area = light.size_u * light.size_v
-        y_pts = np.asarray(light.center, float) + x[:, None] * au + y[:, None] * av
-        pr = np.repeat(p, samples, axis=0)
-        d = y_pts - pr
-        r2 = np.einsum("ij,ij->i", d, d)
+        f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
+        y_pts = np.asarray(light.center, float) + x[..., None] * au + y[..., None] * av
+        pick = rng.permutation(m) % npat
+        d = np.take(y_pts.astype(f32), pick, axis=0) - p.astype(f32)[:, None]  # (m, S, 3)
+        r2 = np.einsum("msj,msj->ms", d, d)
         dist = np.sqrt(r2)
-        w = d / np.maximum(dist, 1e-30)[:, None]
-        cos_r = np.einsum("ij,ij->i", w, np.repeat(n, samples, axis=0))
-        cos_g = np.einsum("ij,ij->i", w, np.repeat(ng, samples, axis=0))
-        cos_l = -(w @ normalize(np.asarray(light.normal, float)))
+        w = d / np.maximum(dist, f32(1e-30))[..., None]
+        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
+        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
+        cos_l = -np.matmul(w, normalize(np.asarray(light.normal, float)).astype(f32))
         ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
-        g = np.where(ok, cos_r * cos_l / np.maximum(r2, 1e-30), 0.0) * area
-        g = g * self._visible(_offset_origin(p, ng, self.eps), samples, w, dist, ok)
-        return g.reshape(m, samples).mean(axis=1)[:, None] * np.asarray(light.radiance, float)
+        g = np.where(ok, cos_r * cos_l / np.maximum(r2, f32(1e-30)), f32(0))
+        g = g * self._shadow(p, ng, w, dist, ok)
+        return g.mean(axis=1, dtype=float)[:, None] * area * np.asarray(light.radiance, float)
