@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import luminance, normalize, orthonormal_frames, sample_triangles
+from .geometry import luminance, normalize, orthonormal_frames, uniform_barycentric
 from .raycast import RayEngine
 from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
@@ -36,6 +36,7 @@ class Emitters:
     # per unit pdf of lights of one colour (sampled by power, L / pdf is then the same)
     common_normal: np.ndarray | None = None
     common_weight: np.ndarray | None = None
+    corners32: np.ndarray | None = None  # (K, 3, 3) float32, what the patterns are built on
 
     @classmethod
     def from_elements(cls, corners, normal, area, radiance) -> Emitters:
@@ -55,7 +56,8 @@ class Emitters:
         same = len(idx) and np.ptp(weight, axis=0).max() <= 1e-12 * np.abs(weight).max()
         common_w = weight[0] if same else None
         return cls(
-            idx, corners[idx], nrm, area[idx], rad, cdf, prob_area, common_n, common_w
+            idx, corners[idx], nrm, area[idx], rad, cdf, prob_area, common_n, common_w,
+            np.ascontiguousarray(corners[idx], np.float32),
         )
 
     def __len__(self) -> int:
@@ -126,20 +128,21 @@ class DirectLight:
         uu = np.clip((u - lo) / np.maximum(em.cdf[k] - lo, 1e-30), 0.0, 1.0 - 1e-12)
         pdf_area = em.prob_area[em.index[k]]
         shape = (npat, samples)
-        pat_y = sample_triangles(em.corners[k], uu, uv[:, 1]).reshape(shape + (3,))
-        pat_n = em.normal[k].reshape(shape + (3,))
-        pat_l = (em.radiance[k] / pdf_area[:, None]).reshape(shape + (3,))
-        pat_pdf = pdf_area.reshape(shape)
         f32 = np.float32
+        bary = uniform_barycentric(uu, uv[:, 1]).astype(f32)  # stratified in area
+        pat_y = np.einsum("nk,nkj->nj", bary, np.take(em.corners32, k, axis=0))
+        pat_y = pat_y.reshape(shape + (3,))
+        pat_pdf = pdf_area.reshape(shape)
         pick = rng.permutation(m) % npat
         p32 = p.astype(f32)
-        d = np.take(pat_y.astype(f32), pick, axis=0) - p32[:, None]  # (m, S, 3)
+        d = np.take(pat_y, pick, axis=0) - p32[:, None]  # (m, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
         dn = np.matmul(d, n.astype(f32)[:, :, None])[..., 0]  # r·cos at the receiver
         if em.common_normal is not None:  # one flat light: no per-ray normal to gather
             de = -np.matmul(d, em.common_normal.astype(f32))
         else:
-            de = -np.einsum("msj,msj->ms", d, np.take(pat_n.astype(f32), pick, axis=0))
+            pat_n = em.normal[k].astype(f32).reshape(shape + (3,))
+            de = -np.einsum("msj,msj->ms", d, np.take(pat_n, pick, axis=0))
         ok = (dn > 0) & (de > 0) & (r2 > f32(self.eps) ** 2)
         if np.abs(n - ng).max() > 1e-6:
             ok &= np.matmul(d, ng.astype(f32)[:, :, None])[..., 0] > 0
@@ -161,7 +164,8 @@ class DirectLight:
             geom.reshape(-1)[idx[blocked]] = 0.0
         if em.common_weight is not None:  # lights of one colour: L / pdf is one value
             return geom.sum(axis=1, dtype=float)[:, None] * em.common_weight / samples
-        lum = np.take(pat_l.astype(f32), pick, axis=0)  # (m, S, 3) radiance / pdf
+        pat_l = (em.radiance[k] / pdf_area[:, None]).astype(f32).reshape(shape + (3,))
+        lum = np.take(pat_l, pick, axis=0)  # (m, S, 3) radiance / pdf
         return np.matmul(geom[:, None, :], lum)[:, 0].astype(float) / samples
 
     def mis_weight_for_gather(
