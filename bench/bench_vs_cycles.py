@@ -480,13 +480,13 @@ def replayed_embree(sc, settings, rays: int) -> dict:
         original = getattr(raycast.EmbreeEngine, kind)
         patched[kind] = original
 
-        def record(self, origins, dirs, *args, _original=original, _kind=kind):
+        def record(self, origins, dirs, *args, _original=original, _kind=kind, **kw):
             if rng.random() < keep:
-                tfar = args[0] if args else None
+                tfar = args[0] if args else kw.get("tfar")
                 calls.append((_kind, self._scene, np.array(origins, np.float32),
                               np.array(dirs, np.float32),
                               None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
-            return _original(self, origins, dirs, *args)
+            return _original(self, origins, dirs, *args, **kw)
 
         setattr(raycast.EmbreeEngine, kind, record)
     try:

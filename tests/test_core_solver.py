@@ -242,17 +242,19 @@ def test_same_picture_at_any_scale():
 
 
 def test_ray_count_is_every_ray_the_engines_cast(monkeypatch):
-    """stats["rays"] (the benchmark's throughput numerator) counts each ray cast by any of
-    the bake's engines once, the refinement's own engine included."""
+    """stats["rays"] (the benchmark's throughput numerator) counts each ray cast by either
+    of the bake's engines (the elements', and the input triangles' for shadow rays) once;
+    rays bounded to nothing (tfar <= 0) are not cast and not counted."""
     import radiosity_addon.core.raycast as raycast
 
     seen = []
     for name in ("intersect", "first_hit", "occluded"):
         original = getattr(raycast.EmbreeEngine, name)
 
-        def counted(self, origins, *args, _original=original):
-            seen.append(len(origins))
-            return _original(self, origins, *args)
+        def counted(self, origins, dirs, *args, _original=original):
+            tfar = args[0] if args else None  # rays bounded to nothing are not cast
+            seen.append(len(origins) if tfar is None else int(np.count_nonzero(tfar > 0)))
+            return _original(self, origins, dirs, *args)
 
         monkeypatch.setattr(raycast.EmbreeEngine, name, counted)
     res = bake(cornell_box(cuts=4), BakeSettings(max_element_size=0.1, refinement_passes=1))

@@ -38,6 +38,10 @@ class Emitters:
     common_weight: np.ndarray | None = None
     corners32: np.ndarray | None = None  # (K, 3, 3) float32, what the patterns are built on
 
+    def __post_init__(self) -> None:
+        if self.corners32 is None:
+            self.corners32 = np.ascontiguousarray(self.corners, np.float32)
+
     @classmethod
     def from_elements(cls, corners, normal, area, radiance) -> Emitters:
         power = luminance(np.maximum(radiance, 0.0)) * area
@@ -55,10 +59,7 @@ class Emitters:
         common_n = nrm[0] if len(idx) and np.ptp(nrm, axis=0).max() <= 1e-12 else None
         same = len(idx) and np.ptp(weight, axis=0).max() <= 1e-12 * np.abs(weight).max()
         common_w = weight[0] if same else None
-        return cls(
-            idx, corners[idx], nrm, area[idx], rad, cdf, prob_area, common_n, common_w,
-            np.ascontiguousarray(corners[idx], np.float32),
-        )
+        return cls(idx, corners[idx], nrm, area[idx], rad, cdf, prob_area, common_n, common_w)
 
     def __len__(self) -> int:
         return len(self.index)

@@ -139,7 +139,7 @@ class EmbreeEngine(RayEngine):
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         f = np.ascontiguousarray(np.minimum(tfar, 1e30), dtype=np.float32)
         n = len(o)
-        self._count(n)
+        self._count(int(np.count_nonzero(f > 0)))  # as for intersect: tfar <= 0 is not cast
         out = np.empty(n, bool)
 
         def run(s: slice) -> None:
@@ -199,12 +199,15 @@ class BVHEngine(RayEngine):
 
     def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
         n = len(origins)
-        self._count(n)
+        far = np.minimum(tfar, 1e30)
+        self._count(int(np.count_nonzero(far > 0)))
         out = np.zeros(n, bool)
         vec = self._vector
         for i in range(n):
+            if far[i] <= 0:  # bounded to nothing: not cast, not blocked
+                continue
             _loc, _nrm, idx, dist = self._tree.ray_cast(
-                vec(origins[i]), vec(dirs[i]), float(tfar[i])
+                vec(origins[i]), vec(dirs[i]), float(far[i])
             )
             out[i] = idx is not None
         return out
