@@ -65,6 +65,24 @@ class Emitters:
         return len(self.index)
 
 
+def _patterns(count: int, m: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A few stratified sets of ``count`` points in [0,1)², (P, count, 2), and the set each
+    of ``m`` receivers uses (a random permutation, so every set alike): where a light is
+    sampled does not depend on the receiver, so it is built per call, not per ray."""
+    npat = min(m, LIGHT_PATTERNS)
+    return stratified_2d(count, rng, npat), rng.permutation(m) % npat
+
+
+def _cosines(w: np.ndarray, n: np.ndarray, ng: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m, k) cosines of each point's k unit directions ``w`` (m, k, 3, float32) with its
+    shading and its geometric normal."""
+    f32 = np.float32
+    return (
+        np.matmul(w, n.astype(f32)[:, :, None])[..., 0],
+        np.matmul(w, ng.astype(f32)[:, :, None])[..., 0],
+    )
+
+
 def _offset_origin(points: np.ndarray, geo_normal: np.ndarray, eps: float) -> np.ndarray:
     return points + geo_normal * eps
 
@@ -121,8 +139,9 @@ class DirectLight:
         # A few stratified sets of points on the emitters per call, each receiver one of
         # them: 2-D stratified, u picks the element through the power CDF and, rescaled
         # inside that element's interval, is also its first surface coordinate.
-        npat = min(m, LIGHT_PATTERNS)
-        uv = stratified_2d(samples, rng, npat).reshape(-1, 2)
+        uv, pick = _patterns(samples, m, rng)
+        npat = len(uv)
+        uv = uv.reshape(-1, 2)
         u = uv[:, 0]
         k = np.minimum(np.searchsorted(em.cdf, u, side="right"), len(em) - 1)
         lo = np.where(k > 0, em.cdf[np.maximum(k - 1, 0)], 0.0)
@@ -134,7 +153,6 @@ class DirectLight:
         pat_y = np.einsum("nk,nkj->nj", bary, np.take(em.corners32, k, axis=0))
         pat_y = pat_y.reshape(shape + (3,))
         pat_pdf = pdf_area.reshape(shape)
-        pick = rng.permutation(m) % npat
         p32 = p.astype(f32)
         d = np.take(pat_y, pick, axis=0) - p32[:, None]  # (m, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
@@ -215,18 +233,16 @@ class DirectLight:
             # a few stratified sets per call: one frame per point, none per ray
             count = max(1, samples // 4)
             t, s = orthonormal_frames(normalize(vec[:, 0].astype(float)))
-            npat = min(m, LIGHT_PATTERNS)
-            uv = stratified_2d(count, rng, npat)  # (P, count, 2)
+            uv, pick = _patterns(count, m, rng)
             rad = light.radius * np.sqrt(uv[..., 0])
             ang = 2 * np.pi * uv[..., 1]
             disk = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
-            dk = np.take(disk.astype(f32), rng.permutation(m) % npat, axis=0)  # (m, count, 2)
+            dk = np.take(disk.astype(f32), pick, axis=0)  # (m, count, 2)
             t, s = t.astype(f32)[:, None], s.astype(f32)[:, None]
             vec = vec + (dk[..., 0:1] * t + dk[..., 1:2] * s)
         dist = np.sqrt(np.einsum("mkj,mkj->mk", vec, vec))
         w = vec / np.maximum(dist, f32(1e-30))[..., None]
-        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
-        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
+        cos_r, cos_g = _cosines(w, n, ng)
         ok = (cos_r > 0) & (cos_g > 0) & (dist > self.eps)
         e = np.where(ok, cos_r / np.maximum(dist * dist, f32(1e-30)), f32(0))
         if isinstance(light, SpotLight):
@@ -246,15 +262,13 @@ class DirectLight:
             # a few stratified sets of directions in the sun's cone per call, each point
             # one of them (as for emitters): the directions do not depend on the point,
             # and building them per ray cost more than the shadow rays themselves
-            npat = min(m, LIGHT_PATTERNS)
-            uv = stratified_2d(count, rng, npat)  # (P, count, 2)
+            uv, pick = _patterns(count, m, rng)
             t, s = orthonormal_frames(d0[None])
             rad = np.tan(light.angle / 2) * np.sqrt(uv[..., 0:1])  # uniform on the disk
             ang = 2 * np.pi * uv[..., 1:2]
             pat = normalize(d0 + t * (rad * np.cos(ang)) + s * (rad * np.sin(ang)))
-            w = np.take(pat.astype(f32), rng.permutation(m) % npat, axis=0)  # (m, count, 3)
-        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
-        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
+            w = np.take(pat.astype(f32), pick, axis=0)  # (m, count, 3)
+        cos_r, cos_g = _cosines(w, n, ng)
         ok = (cos_r > 0) & (cos_g > 0)
         far = np.broadcast_to(np.float32(np.inf), ok.shape)
         e = np.where(self._shadow(p, ng, w, far, ok), cos_r, f32(0))
@@ -262,9 +276,7 @@ class DirectLight:
 
     def _area(self, light: AreaLight, p, n, ng, samples, rng):
         m = len(p)
-        # a few stratified point sets on the light per call, each receiver one of them
-        npat = min(m, LIGHT_PATTERNS)
-        uv = stratified_2d(samples, rng, npat)  # (P, S, 2)
+        uv, pick = _patterns(samples, m, rng)  # points on the light, per call
         au = np.asarray(light.axis_u, float)
         av = np.asarray(light.axis_v, float)
         if light.shape == "DISK":
@@ -278,13 +290,11 @@ class DirectLight:
             area = light.size_u * light.size_v
         f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
         y_pts = np.asarray(light.center, float) + x[..., None] * au + y[..., None] * av
-        pick = rng.permutation(m) % npat
         d = np.take(y_pts.astype(f32), pick, axis=0) - p.astype(f32)[:, None]  # (m, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
         dist = np.sqrt(r2)
         w = d / np.maximum(dist, f32(1e-30))[..., None]
-        cos_r = np.matmul(w, n.astype(f32)[:, :, None])[..., 0]
-        cos_g = np.matmul(w, ng.astype(f32)[:, :, None])[..., 0]
+        cos_r, cos_g = _cosines(w, n, ng)
         cos_l = -np.matmul(w, normalize(np.asarray(light.normal, float)).astype(f32))
         ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
         g = np.where(ok, cos_r * cos_l / np.maximum(r2, f32(1e-30)), f32(0))
