@@ -411,7 +411,6 @@ def worker_bake(scene_path: str, preset_json: str, out_path: str, embree: bool) 
 def raw_embree(vertices: np.ndarray, tris: np.ndarray, n: int = EMBREE_RAYS) -> dict:
     """Rays/s of embreex alone on the element mesh: random origins in the bounding box,
     uniform directions, 32k-ray chunks over a thread pool (the solver's chunking)."""
-    from concurrent.futures import ThreadPoolExecutor
 
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
@@ -442,19 +441,28 @@ def raw_embree(vertices: np.ndarray, tris: np.ndarray, n: int = EMBREE_RAYS) -> 
     threads = os.cpu_count() or 1
     for label, fn in (("intersect", inter), ("occluded", occl)):
         for nthreads in sorted({1, threads}):
-            best = float("inf")
-            for _ in range(3):
-                t0 = time.perf_counter()
-                if nthreads == 1:
-                    hits = sum(fn(s) for s in slices)
-                else:
-                    with ThreadPoolExecutor(nthreads) as pool:
-                        hits = sum(pool.map(fn, slices))
-                best = min(best, time.perf_counter() - t0)
+            best, hits = _best_of_3(fn, slices, nthreads)
             out[f"{label}_{nthreads}t_mrays_s"] = n / best / 1e6
-            out[f"{label}_hit_fraction"] = hits / n
+            out[f"{label}_hit_fraction"] = sum(hits) / n
     out["threads"] = threads
     return out
+
+
+def _best_of_3(fn, jobs: list, nthreads: int) -> tuple[float, list]:
+    """Shortest of 3 runs of ``fn`` over ``jobs`` (on one thread, or a pool of
+    ``nthreads``) in seconds, and the last run's results."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        if nthreads == 1:
+            res = [fn(j) for j in jobs]
+        else:
+            with ThreadPoolExecutor(nthreads) as pool:
+                res = list(pool.map(fn, jobs))
+        best = min(best, time.perf_counter() - t0)
+    return best, res
 
 
 REPLAY_RAYS = 8_000_000  # at most about this many of a bake's rays are kept to replay
@@ -467,7 +475,6 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     same Embree scenes with nothing around them, in the engines' 32k-ray chunks over a
     thread pool. Against this, the solver's rays/s is its overhead alone: random rays
     (raw_embree) are slower than a bake's, which start on surfaces and often escape."""
-    from concurrent.futures import ThreadPoolExecutor
 
     import radiosity_addon.core.raycast as raycast
     from radiosity_addon.core.job import bake
@@ -518,17 +525,7 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     out = {"replay_rays": total, "replay_kinds": counts}
     threads = os.cpu_count() or 1
     for nthreads in sorted({1, threads}):
-        best = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            if nthreads == 1:
-                for job in jobs:
-                    cast_one(job)
-            else:
-                with ThreadPoolExecutor(nthreads) as pool:
-                    list(pool.map(cast_one, jobs))
-            best = min(best, time.perf_counter() - t0)
-        out[f"replay_{nthreads}t_mrays_s"] = total / best / 1e6
+        out[f"replay_{nthreads}t_mrays_s"] = total / _best_of_3(cast_one, jobs, nthreads)[0] / 1e6
     return out
 
 
