@@ -208,28 +208,33 @@ def test_element_output_gathers_at_the_refined_vertices():
     assert "element_gather_rays" not in plain.result().stats
 
 
+def light_past_an_edge(light, h, x, seed):
+    """Irradiance from ``light`` at receivers (x, 0, 0) facing up, under a half-plane
+    x < 0 at height h (nothing else in the scene), 4096 samples each."""
+    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.raycast import make_engine
+
+    blocker = np.array(
+        [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
+    )
+    z3 = np.zeros((0, 3))
+    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
+    direct = DirectLight(make_engine(blocker), none, [light], 1e-6)
+    p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
+    return direct.irradiance(p, up, up, 4096, np.random.default_rng(seed))[:, 0]
+
+
 def test_soft_sun_penumbra_is_the_visible_part_of_its_disk():
     """A sun of angular diameter α straight overhead, a half-plane x < 0 at height h over
     the receivers: at x the light through the edge is the part of the sun's disk (radius
     r = tan(α/2) in the tangent plane) with offset a ≥ -x/h, a circular segment."""
-    from radiosity_addon.core.direct import DirectLight, Emitters
-    from radiosity_addon.core.raycast import make_engine
-
     alpha, h = 0.2, 1.0
     r = np.tan(alpha / 2)
-    blocker = np.array(
-        [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
-    )
-    engine = make_engine(blocker)
-    z3 = np.zeros((0, 3))
-    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
     sun = SunLight(np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0, 1.0]), angle=alpha)
-    direct = DirectLight(engine, none, [sun], 1e-6)
     x = np.linspace(-1.5 * r * h, 1.5 * r * h, 61)
-    p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
-    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
-    e = direct.irradiance(p, up, up, 4096, np.random.default_rng(3))[:, 0]
-    open_sky = direct.irradiance(p + [0, 0, 2 * h], up, up, 4096, np.random.default_rng(4))[:, 0]
+    e = light_past_an_edge(sun, h, x, 3)
+    open_sky = light_past_an_edge(sun, -h, x, 4)  # the half-plane below the receivers
     c = np.clip(-x / h, -r, r)
     segment = (r * r * np.arccos(c / r) - c * np.sqrt(r * r - c * c)) / (np.pi * r * r)
     # cos over the cone varies by < 0.5 %; 1024 stratified directions per point
@@ -241,25 +246,13 @@ def test_area_light_behind_an_edge_is_its_visible_part():
     """A 1×1 area light at height H over receivers, a half-plane x < 0 at H/2 between
     them: from (x, 0, 0) the light shows its part X ≥ -x, whose irradiance is π L F with F
     the rectangle form factor (signed sums of the corner formula)."""
-    from radiosity_addon.core.direct import DirectLight, Emitters
-    from radiosity_addon.core.raycast import make_engine
-
     H, L = 1.0, 2.0
-    h = H / 2
-    blocker = np.array(
-        [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
-    )
-    z3 = np.zeros((0, 3))
-    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
     light = AreaLight(
         np.array([0, 0, H]), np.array([0, 0, -1.0]), np.array([1.0, 0, 0]),
         np.array([0, 1.0, 0]), 1.0, 1.0, np.array([L] * 3),
     )
-    direct = DirectLight(make_engine(blocker), none, [light], 1e-6)
     x = np.linspace(-0.7, 0.7, 29)
-    p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
-    up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
-    e = direct.irradiance(p, up, up, 4096, np.random.default_rng(5))[:, 0]
+    e = light_past_an_edge(light, H / 2, x, 5)
 
     def g(a, b):  # signed corner form factor: the kernel integrated from (0, 0) to (a, b)
         return np.sign(a) * np.sign(b) * rect_corner_ff(np.abs(a), np.abs(b), H)
