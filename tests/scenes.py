@@ -98,3 +98,32 @@ def closed_box(size=1.0, cuts: int = 2, rho=0.5, emission=1.0) -> SceneInput:
     ]
     mats = {"m": ((rho, rho, rho), (emission, emission, emission))}
     return assemble([(q, "m", cuts) for q in quads], mats)
+
+
+def uv_sphere(radius=0.5, segments=32, rings=16, center=(0.0, 0.0, 0.0)):
+    """A closed UV sphere like Blender's: a fan of triangles round each pole and quads
+    (split in two) between the rings. (vertices, triangles facing out, radial normals)."""
+    theta = np.pi * np.arange(1, rings) / rings  # ring latitudes from the top
+    phi = 2 * np.pi * np.arange(segments) / segments
+    ring = np.stack(
+        [
+            np.sin(theta)[:, None] * np.cos(phi),
+            np.sin(theta)[:, None] * np.sin(phi),
+            np.repeat(np.cos(theta)[:, None], segments, 1),
+        ],
+        -1,
+    ).reshape(-1, 3)
+    unit = np.concatenate([ring, [[0, 0, 1.0], [0, 0, -1.0]]])
+    top, bottom = len(ring), len(ring) + 1
+    idx = np.arange(len(ring)).reshape(rings - 1, segments)
+    nxt = np.roll(idx, -1, axis=1)
+    tris = [np.stack([np.full(segments, top), idx[0], nxt[0]], -1)]
+    a, b, c, d = idx[:-1], idx[1:], nxt[1:], nxt[:-1]
+    tris += [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    tris.append(np.stack([np.full(segments, bottom), nxt[-1], idx[-1]], -1))
+    tris = np.concatenate(tris)
+    v = np.asarray(center, float) + radius * unit
+    c = v[tris]
+    assert (np.einsum("ij,ij->i", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
+                      c.mean(1) - center) > 0).all()
+    return v, tris, unit

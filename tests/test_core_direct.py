@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from scenes import grid_quad
+from scenes import grid_quad, uv_sphere
 
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
@@ -262,3 +262,61 @@ def test_area_light_behind_an_edge_is_its_visible_part():
     f = g(x1, 0.5) - g(x0, 0.5) - g(x1, -0.5) + g(x0, -0.5)
     np.testing.assert_allclose(e, np.pi * L * f, atol=0.01 * np.pi * L * f.max())
     assert e[0] == 0.0 and f[-1] > 0.1
+
+
+@pytest.mark.parametrize("smooth", [True, False])
+def test_point_light_on_a_uv_sphere_reaches_every_vertex_that_faces_it(smooth):
+    """A closed sphere under a point light: nothing shadows its lit side and nothing
+    bounces onto it (convex), so each vertex's value is ρ I cos / (π r²) with its own
+    normal. The vertices round a pole have lopsided fans (thin pole triangles on one side,
+    quads on the other); they once sat under the surface and came out black."""
+    v, t, unit = uv_sphere(radius=0.5)
+    cn = unit[t] if smooth else None
+    sc = SceneInput(v, t, np.zeros(len(t), np.int64), np.array([[RHO] * 3]), np.zeros((1, 3)),
+                    corner_normals=cn)
+    p = np.array([0.2, -0.1, 2.0])
+    sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
+    res = bake(sc, BakeSettings(max_element_size=0.1))
+    # each vertex's normal as the bake shades it: radial (smooth) or its faces' mean
+    c = v[t]
+    fn = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    n = np.zeros_like(v)
+    np.add.at(n, t.reshape(-1), np.repeat(fn, 3, axis=0))
+    n = unit if smooth else n / np.linalg.norm(n, axis=1, keepdims=True)
+    d = p - v
+    r = np.linalg.norm(d, axis=1)
+    cos = np.einsum("ij,ij->i", n, d) / r
+    lit = cos > 0.3  # clear of the terminator, where the faces themselves shadow
+    want = RHO / np.pi * (cos / r**2)[:, None] * np.array([[5.0, 2.0, 1.0]])
+    got = vertex_values(sc, res)
+    assert lit.sum() > 100 and v[lit, 2].max() == 0.5  # the pole and its ring are in
+    assert np.allclose(got[lit], want[lit], rtol=5e-3)
+
+
+def test_point_light_on_the_rim_of_a_smooth_hexagonal_tube():
+    """An open six-sided tube, smooth shaded: its rim vertices are borders, nudged into
+    their faces. On so coarse a curve the nudge toward the faces' centres cuts under the
+    neighbouring faces, and the rim came out black; lifted back above them, each lit
+    vertex is ρ I cos / (π r²) with its radial normal (nothing shadows or bounces)."""
+    seg, rings = 6, 4
+    phi = 2 * np.pi * np.arange(seg) / seg
+    z = np.linspace(0.0, 1.0, rings)
+    radial = np.tile(np.stack([np.cos(phi), np.sin(phi), np.zeros(seg)], -1), (rings, 1))
+    v = 0.5 * radial + np.repeat(z, seg)[:, None] * np.array([0.0, 0.0, 1.0])
+    idx = np.arange(len(v)).reshape(rings, seg)
+    a, b = idx[:-1], np.roll(idx, -1, axis=1)[:-1]
+    c, d = np.roll(idx, -1, axis=1)[1:], idx[1:]
+    t = np.concatenate([np.stack(q, -1).reshape(-1, 3) for q in ((a, b, c), (a, c, d))])
+    sc = SceneInput(v, t, np.zeros(len(t), np.int64), np.array([[RHO] * 3]), np.zeros((1, 3)),
+                    corner_normals=radial[t])
+    p = np.array([3.0, 0.5, 0.5])
+    sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
+    res = bake(sc, BakeSettings(max_element_size=0.1))
+    d = p - v
+    r = np.linalg.norm(d, axis=1)
+    cos = np.einsum("ij,ij->i", radial, d) / r
+    rim = (cos > 0.3) & ((v[:, 2] == 0.0) | (v[:, 2] == 1.0))
+    want = RHO / np.pi * (cos / r**2)[:, None] * np.array([[5.0, 2.0, 1.0]])
+    assert rim.sum() >= 4
+    assert np.allclose(vertex_values(sc, res)[rim], want[rim], rtol=2e-3)

@@ -78,19 +78,14 @@ def corner_samples(
     toward = cent[corner_tri] - positions[vid]
     nud = sum_rows(inv, normalize(toward), s)
     ng = normalize(sum_rows(inv, tri_normal[corner_tri], s))
-    count = np.bincount(inv, minlength=s)
-    mean_dir = nud / count[:, None]
-    # interior vertices have corners all round: their mean direction is ~0, no nudge
-    length = np.linalg.norm(mean_dir, axis=1)
-    step = np.where(length > 0.2, NUDGE, 0.0)
     vpos = positions[vid[first]]
-    pos = vpos + normalize(mean_dir) * step[:, None]
+    pos = vpos + normalize(nud) * np.where(_open_fans(tris, inv, s), NUDGE, 0.0)[:, None]
+    pos += ng * _lift_above_faces(pos - vpos, ng, tri_normal[corner_tri], inv)[:, None]
     m = mat[first]
     shading = normalize(sum_rows(inv, nrm, s))
     # a shading normal below the surface would gather from inside it: fall back
-    shading[np.einsum("ij,ij->i", shading, ng) <= 0.05] = ng[
-        np.einsum("ij,ij->i", shading, ng) <= 0.05
-    ]
+    below = np.einsum("ij,ij->i", shading, ng) <= 0.05
+    shading[below] = ng[below]
     samples = Samples(
         position=pos,
         normal=shading,
@@ -101,6 +96,36 @@ def corner_samples(
         vertex_position=vpos,
     )
     return samples, inv.reshape(t, 3)
+
+
+def _open_fans(tris: np.ndarray, inv: np.ndarray, s: int) -> np.ndarray:
+    """(s,) samples whose fan of corners is open: an edge from the vertex that only one
+    of the sample's faces uses (a mesh border, or where a crease or a material splits the
+    corners). Only those are nudged into their faces. An interior vertex has its surface
+    all round; the mean direction to its faces' centres is not ~0 where a fan is
+    lopsided (the ring next to a UV sphere's pole: thin pole triangles on one side,
+    quads on the other), and on a curved surface it points under it."""
+    ahead, behind = np.roll(tris, -1, axis=1), np.roll(tris, 1, axis=1)
+    other = np.concatenate([ahead.reshape(-1), behind.reshape(-1)])  # each corner's 2 edges
+    owner = np.concatenate([inv, inv])
+    _, _, edge = unique_rows(np.column_stack([owner, other]))
+    once = np.bincount(edge)[edge] == 1
+    return np.bincount(owner[once], minlength=s) > 0
+
+
+def _lift_above_faces(
+    offset: np.ndarray, ng: np.ndarray, face_normal: np.ndarray, inv: np.ndarray
+) -> np.ndarray:
+    """(s,) how far along ``ng`` a sample nudged by ``offset`` (s, 3) from its vertex must
+    rise to lie on or above the plane of each of its faces (corner c of face normal
+    ``face_normal[c]`` belongs to sample ``inv[c]``): a nudge toward the faces of a
+    curved border (a cylinder's rim) cuts under them, where every ray is blocked."""
+    depth = -np.einsum("ij,ij->i", offset[inv], face_normal)  # > 0: under that face's plane
+    rise = np.einsum("ij,ij->i", ng[inv], face_normal)
+    need = np.where((depth > 0) & (rise > 0.05), depth / np.maximum(rise, 0.05), 0.0)
+    lift = np.zeros(len(offset))
+    np.maximum.at(lift, inv, need)
+    return lift
 
 
 def element_vertex_samples(mesh: ElementMesh, rho_e: np.ndarray, emit_e: np.ndarray) -> Samples:
