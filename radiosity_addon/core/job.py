@@ -540,14 +540,15 @@ class BakeJob:
         t_g = time.perf_counter()
         rays0 = self._rays_cast()
         direct, indirect, hmean = yield from self._gather_at(gatherer, smp, 0.7, 0.3)
-        indirect = smooth_indirect(
-            indirect,
-            hmean,
-            smp.vertex_position,
-            self._sample_edges(),
-            st.smoothing_radius,
-            st.smoothing_passes,
-        )
+        if st.smoothing_passes > 0:  # (its edge list alone is 16 ms on the window room)
+            indirect = smooth_indirect(
+                indirect,
+                hmean,
+                smp.vertex_position,
+                self._sample_edges(),
+                st.smoothing_radius,
+                st.smoothing_passes,
+            )
         out = smp.emission + smp.reflectance * (direct + indirect)
         self.stats["gather_seconds"] = time.perf_counter() - t_g
         self.stats["gather_rays"] = self._rays_cast() - rays0

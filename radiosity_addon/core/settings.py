@@ -27,7 +27,11 @@ class BakeSettings:
     # noise is most of the error, and shadow rays are the bake's cheapest (Cornell box:
     # 1.62 → 1.29 % for 5 % more time; dense box 1.50 → 1.25 % for 23 %)
     light_samples: int = 1024
-    gather_rays: int = 512  # final-gather rays per output point (indirect light)
+    # final-gather rays per output point (indirect light). 1024, not 512: less noise in
+    # the bounce light everywhere (window room 5.4 → 4.5 % error, Cornell box 1.17 →
+    # 0.99 %), for time that leaves the speed-up over Cycles at equal error the same or
+    # better (their per-point set-up is shared by twice the rays)
+    gather_rays: int = 1024
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees
     crease_angle: float = 0.5236  # radians; sharper corners keep separate vertex values
