@@ -58,7 +58,7 @@ if str(REPO) not in sys.path:
 
 PRESETS = {
     "default": {},
-    "high": {"hemicube_resolution": 128, "gather_rays": 1024, "light_samples": 1024},
+    "high": {"hemicube_resolution": 256},
 }
 SCENES = {
     # name: how to get it (the .blend in sample_blends/ or build_samples.build with cuts)

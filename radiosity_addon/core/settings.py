@@ -11,7 +11,10 @@ import numpy as np
 class BakeSettings:
     """What an artist can tune. Sizes are in scene units; 0 means "choose from the scene"."""
 
-    hemicube_resolution: int = 64  # top face R×R pixels, sides R×R/2; one ray per pixel
+    # top face R×R pixels, sides R×R/2; one ray per pixel. 128, not 64: the bounce light
+    # is only as clean as the shots that carry it (window room 4.5 → 3.4 % error, dense
+    # Cornell box 1.05 → 0.87 %, each for 3 % more time; Cornell box 0.99 → 0.89 % for 27 %)
+    hemicube_resolution: int = 128
     max_element_size: float = 0.0  # longest element edge; 0 = scene diagonal / 20
     max_patch_size: float = 0.0  # shooter size; 0 = 4 × element size
     min_element_size: float = 0.0  # adaptive subdivision stops here; 0 = element size / 8
