@@ -9,10 +9,11 @@ from bpy.props import EnumProperty
 
 from ..core.errors import BakeCancelled, BakeInputError
 from . import viewport
+from .pacing import Pacing
 from .properties import addon_preferences
 from .session import BakeSession, _EditModeGuard
 
-STEP_BUDGET = 0.08  # seconds of solver work per timer tick (timer runs every 0.1 s)
+STEP_BUDGET = 0.08  # seconds of solver work per timer tick, at least (see pacing.Pacing)
 TIMER_INTERVAL = 0.1
 DEFAULT_PREVIEW_INTERVAL = 0.25
 MAX_REPORTED_WARNINGS = 5
@@ -123,10 +124,11 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         prefs = addon_preferences(context)
         self._live_preview = prefs.live_preview if prefs is not None else True
-        self._preview_interval = (
-            prefs.preview_interval if prefs is not None else DEFAULT_PREVIEW_INTERVAL
+        self._pace = Pacing(
+            TIMER_INTERVAL,
+            STEP_BUDGET,
+            prefs.preview_interval if prefs is not None else DEFAULT_PREVIEW_INTERVAL,
         )
-        self._next_preview = time.perf_counter() + self._preview_interval
         self._workspace = context.workspace
         self._wm = context.window_manager
         self._timer = self._wm.event_timer_add(TIMER_INTERVAL, window=context.window)
@@ -144,25 +146,25 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"} if event.type in _NAVIGATION_EVENTS else {"RUNNING_MODAL"}
         session = self._session
+        pace = self._pace
+        pace.begin(time.perf_counter())
         try:
-            done = session.step(STEP_BUDGET)
+            done = session.step(pace.budget)
             if done:
                 summary = session.finish()
                 self._end(cancelled=False)
                 _report_summary(self, summary)
                 return {"FINISHED"}
             now = time.perf_counter()
-            if self._live_preview and now >= self._next_preview:
+            if self._live_preview and pace.preview_due(now):
                 session.update_preview()
-                # Keep preview writes to a fraction of the time on big scenes.
-                cost = time.perf_counter() - now
-                self._next_preview = time.perf_counter() + max(self._preview_interval,
-                                                                4.0 * cost)
+                pace.previewed(time.perf_counter(), time.perf_counter() - now)
         except Exception as exc:  # noqa: BLE001
             self._end(cancelled=True)
             self.report({"ERROR"}, _format_error(exc))
             return {"CANCELLED"}
         self._set_status()
+        pace.end(time.perf_counter())
         return {"RUNNING_MODAL"}
 
     def cancel(self, context):
