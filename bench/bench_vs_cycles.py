@@ -470,11 +470,16 @@ REPLAY_RAYS = 8_000_000  # at most about this many of a bake's rays are kept to 
 
 def replayed_embree(sc, settings, rays: int) -> dict:
     """Rays/s of embreex alone on the bake's own rays: the bake is run again with every
-    engine query recorded (each call kept with probability REPLAY_RAYS / rays, so that
-    the mix of queries is the bake's), then the recorded rays are cast again through the
-    same Embree scenes with nothing around them, in the engines' 32k-ray chunks over a
-    thread pool. Against this, the solver's rays/s is its overhead alone: random rays
-    (raw_embree) are slower than a bake's, which start on surfaces and often escape."""
+    engine query recorded (each call kept with probability REPLAY_RAYS / rays), then the
+    recorded rays are cast again through the same Embree scenes with nothing around
+    them, in the engines' 32k-ray chunks over a thread pool. Against this, the solver's
+    rays/s is its overhead alone: random rays (raw_embree) are slower than a bake's,
+    which start on surfaces and often escape.
+
+    Each kind of query (intersect, ids only, occluded) is timed on its own, and the rates
+    are combined with the bake's own count of each kind (of every call, kept or not):
+    whole calls kept at random gave a mix, and so a rate, that moved by ±5 % between runs
+    where a few large calls carry most of the rays."""
 
     import radiosity_addon.core.raycast as raycast
     from radiosity_addon.core.job import bake
@@ -482,14 +487,21 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     keep = min(1.0, REPLAY_RAYS / max(rays, 1))
     rng = np.random.default_rng(0)
     calls = []
+    baked = {"intersect": 0, "first_hit": 0, "occluded": 0}
+    seen = set()
     patched = {}
     for kind in ("intersect", "first_hit", "occluded"):
         original = getattr(raycast.EmbreeEngine, kind)
         patched[kind] = original
 
         def record(self, origins, dirs, *args, _original=original, _kind=kind, **kw):
-            if rng.random() < keep:
-                tfar = args[0] if args else kw.get("tfar")
+            tfar = args[0] if args else kw.get("tfar")
+            # what the engine counts: rays bounded to nothing are not cast
+            baked[_kind] += len(origins) if tfar is None else int(np.count_nonzero(
+                np.asarray(tfar) > 0))
+            first = _kind not in seen  # every kind gets a rate of its own
+            seen.add(_kind)
+            if rng.random() < keep or first:
                 calls.append((_kind, self._scene, np.array(origins, np.float32),
                               np.array(dirs, np.float32),
                               None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
@@ -521,11 +533,17 @@ def replayed_embree(sc, settings, rays: int) -> dict:
         else:
             scene.run(o, d, dists=None if tfar is None else tfar.copy(), output=1)
 
-    total = sum(counts.values())
-    out = {"replay_rays": total, "replay_kinds": counts}
+    out = {"replay_rays": sum(counts.values()), "replay_kinds": counts, "bake_kinds": baked}
     threads = os.cpu_count() or 1
     for nthreads in sorted({1, threads}):
-        out[f"replay_{nthreads}t_mrays_s"] = total / _best_of_3(cast_one, jobs, nthreads)[0] / 1e6
+        seconds = 0.0  # Embree alone on the bake's exact mix
+        for kind, n in counts.items():
+            mine = [j for j in jobs if j[0] == kind]
+            if n and mine:
+                rate = n / _best_of_3(cast_one, mine, nthreads)[0]
+                out[f"replay_{nthreads}t_{kind}_mrays_s"] = rate / 1e6
+                seconds += baked[kind] / rate
+        out[f"replay_{nthreads}t_mrays_s"] = sum(baked.values()) / max(seconds, 1e-12) / 1e6
     return out
 
 
@@ -765,8 +783,8 @@ def table(results: dict) -> str:
         if em:
             th = em["threads"]
             o = r["radiosity"]["default"]
-            kinds = em.get("replay_kinds", {})
-            mix = ", ".join(f"{100 * v / max(em.get('replay_rays', 1), 1):.0f} % {k}"
+            kinds = em.get("bake_kinds") or em.get("replay_kinds", {})
+            mix = ", ".join(f"{100 * v / max(sum(kinds.values()), 1):.0f} % {k}"
                             for k, v in kinds.items())
             lines.append(
                 f"Solver (default): {o['mrays_per_s']:.2f} Mrays/s over the whole bake; "

@@ -114,5 +114,26 @@ def test_replay_recasts_every_ray_the_bake_cast():
     rays = bake(cornell_box(cuts=4), settings).stats["rays"]
     out = bvc.replayed_embree(cornell_box(cuts=4), settings, rays)
     assert out["replay_rays"] == rays
+    assert out["replay_kinds"] == out["bake_kinds"]
     assert all(out["replay_kinds"][k] > 0 for k in ("intersect", "first_hit", "occluded"))
+    kinds = [out[f"replay_1t_{k}_mrays_s"] for k in out["bake_kinds"]]
+    # Embree alone on the bake's mix: the ray-weighted harmonic mean of the kinds' rates
+    assert min(kinds) <= out["replay_1t_mrays_s"] <= max(kinds)
+
+
+def test_replay_of_a_sample_of_calls_keeps_the_bake_s_own_mix(monkeypatch):
+    """With room for a tenth of the rays, whole calls are kept at random, but the rates
+    are combined with the bake's count of every kind of query, all of them."""
+    pytest.importorskip("embreex")
+    from scenes import cornell_box
+
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.settings import BakeSettings
+
+    settings = BakeSettings(max_element_size=0.1, gather_rays=32, light_samples=16)
+    rays = bake(cornell_box(cuts=4), settings).stats["rays"]
+    monkeypatch.setattr(bvc, "REPLAY_RAYS", rays // 10)
+    out = bvc.replayed_embree(cornell_box(cuts=4), settings, rays)
+    assert sum(out["bake_kinds"].values()) == rays
+    assert 0 < out["replay_rays"] < rays
     assert out["replay_1t_mrays_s"] > 0
