@@ -158,7 +158,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             now = time.perf_counter()
             if self._live_preview and pace.preview_due(now):
                 session.update_preview()
-                pace.previewed(time.perf_counter(), time.perf_counter() - now)
+                written = time.perf_counter()
+                pace.previewed(written, written - now)
         except Exception as exc:  # noqa: BLE001
             self._end(cancelled=True)
             self.report({"ERROR"}, _format_error(exc))

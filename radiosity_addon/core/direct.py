@@ -175,11 +175,9 @@ class DirectLight:
             geom /= 1.0 + geom * (g_over / np.maximum(pdf, 1e-30))
         idx = np.flatnonzero(ok)
         if len(idx):
-            start = _offset_origin(p, ng, self.eps).astype(f32)
             rr = np.sqrt(np.take(r2.reshape(-1), idx))
             w = np.take(d.reshape(-1, 3), idx, axis=0) / rr[:, None]
-            o = np.take(start, idx // samples, axis=0)
-            blocked = self.engine.occluded(o, w, rr * (1.0 - 1e-4) - 2 * self.eps)
+            blocked = self._blocked(p, ng, idx, samples, w, rr * (1.0 - 1e-4) - 2 * self.eps)
             geom.reshape(-1)[idx[blocked]] = 0.0
         if em.common_weight is not None:  # lights of one colour: L / pdf is one value
             return geom.sum(axis=1, dtype=float)[:, None] * em.common_weight / samples
@@ -205,18 +203,26 @@ class DirectLight:
     def _shadow(self, p, ng, w, dist, ok):
         """(m, k) ``ok`` and not blocked: shadow rays from each point's offset origin along
         its k unit directions ``w`` (m, k, 3), blocked before ``dist`` (m, k)."""
-        k = ok.shape[1]
         idx = np.flatnonzero(ok)
         vis = ok.copy()
         if len(idx):
-            start = _offset_origin(p, ng, self.eps).astype(np.float32)
-            blocked = self.engine.occluded(
-                np.take(start, idx // k, axis=0),
+            blocked = self._blocked(
+                p,
+                ng,
+                idx,
+                ok.shape[1],
                 np.take(w.reshape(-1, 3), idx, axis=0),
                 np.take(dist.reshape(-1), idx) - 2 * self.eps,
             )
             vis.reshape(-1)[idx[blocked]] = False
         return vis
+
+    def _blocked(self, p, ng, idx, k, w, tfar):
+        """Whether the shadow rays ``idx`` (flat indices into (points, k)) are blocked:
+        each from its point's origin off the surface, along ``w`` (unit, one row per ray),
+        up to ``tfar``."""
+        start = _offset_origin(p, ng, self.eps).astype(np.float32)
+        return self.engine.occluded(np.take(start, idx // k, axis=0), w, tfar)
 
     def _light(self, light, p, n, ng, samples, rng):
         m = len(p)

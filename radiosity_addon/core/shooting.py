@@ -48,7 +48,6 @@ class Shooter:
         self.two_sided = two_sided
         self.resolution = resolution
         self._levels = resolution_levels(resolution, min(MIN_RESOLUTION, resolution))
-        self.eps = eps
         self.rng = rng
         e = len(mesh)
         self.L = np.zeros((e, 2, 3))  # reflected + emitted-by-shooting radiance per side
