@@ -18,6 +18,7 @@ import numpy as np
 
 from .arrays import unique_rows
 from .direct import DirectLight, Emitters
+from .environment import EnvironmentMap, split_suns
 from .errors import BakeCancelled, BakeInputError
 from .geometry import luminance, triangle_areas_normals, uniform_barycentric
 from .mesh import ElementMesh, build_elements, plane_groups, split
@@ -65,6 +66,12 @@ def validate(scene: SceneInput) -> None:
     for name, arr in (("reflectance", scene.reflectance), ("emission", scene.emission)):
         if not np.isfinite(np.asarray(arr, float)).all():
             raise BakeInputError(f"A material has a non-finite {name}")
+    env = scene.environment
+    if env is not None:
+        if not isinstance(env, EnvironmentMap):
+            raise BakeInputError("The environment must be an EnvironmentMap")
+        if not np.isfinite(env.radiance).all() or env.radiance.min() < 0:
+            raise BakeInputError("The environment map has negative or non-finite pixels")
 
 
 def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
@@ -103,7 +110,11 @@ def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
             lights.append(light)
         else:
             raise BakeInputError(f"Unknown light type {type(light).__name__}")
-    out = replace(scene, vertices=(v - center) / scale, lights=lights)
+    env = scene.environment
+    if env is not None:  # a sun in the map becomes a sun light: shadow rays, not speckle
+        env, suns = split_suns(env)
+        lights += suns
+    out = replace(scene, vertices=(v - center) / scale, lights=lights, environment=env)
     return out, center, scale
 
 
@@ -211,7 +222,8 @@ class BakeJob:
         mat = np.asarray(sc.tri_material, np.int64)
         self.groups = plane_groups(corners, mat, self.flags)
         has_light = self.emit_m[mat[self.valid]].max() > 0 if self.valid.any() else False
-        if not (has_light or sc.lights or np.max(sc.sky) > 0):
+        env_light = sc.environment is not None and sc.environment.radiance.max() > 0
+        if not (has_light or sc.lights or np.max(sc.sky) > 0 or env_light):
             raise BakeInputError(
                 "Nothing emits light: add an emissive material, a light, or a world color"
             )
@@ -417,6 +429,7 @@ class BakeJob:
             self.two_sided,
             self.scene.sky,
             EPS,
+            environment=self.scene.environment,
         )
         rows = np.full((nv, 2, ELEMENT_GATHER_RAYS), gather.zero_row, np.int32)
         vsky = np.zeros((nv, 2, 3))
@@ -528,6 +541,7 @@ class BakeJob:
             self.two_sided,
             self.scene.sky,
             EPS,
+            environment=self.scene.environment,
             # what a short hit interpolates besides its exact lamp and emitter light:
             # the bounce light and the sky's first bounce
             vertex_indirect=vi + vs,

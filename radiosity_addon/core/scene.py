@@ -7,8 +7,12 @@ Units: positions in scene units (metres in Blender); radiance in W·sr⁻¹·m�
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .environment import EnvironmentMap
 
 
 @dataclass
@@ -84,6 +88,7 @@ class SceneInput:
     corner_normals: np.ndarray | None = None
     lights: list[Light] = field(default_factory=list)
     sky: np.ndarray = field(default_factory=lambda: np.zeros(3))  # uniform sky radiance
+    environment: EnvironmentMap | None = None  # radiance from every direction, on top of sky
 
     OCCLUDER = 1  # blocks and receives light (in the ray scene)
     REFLECTS = 2  # takes part in inter-reflection (else its light stops there)

@@ -18,6 +18,7 @@ import numpy as np
 
 from .arrays import sum_rows, unique_rows
 from .direct import DirectLight
+from .environment import EnvironmentMap
 from .geometry import luminance, normalize, orthonormal_frames
 from .mesh import QUANT, ElementMesh
 from .raycast import RayEngine
@@ -240,6 +241,7 @@ class Gatherer:
         reflectance: np.ndarray | None = None,  # (E, 3), with vertex_indirect
         contact: np.ndarray | None = None,  # (E, 2) elements partly under other geometry
         element_offset: np.ndarray | None = None,  # (E, 2, 3) shift of each element's mean
+        environment: EnvironmentMap | None = None,  # seen by rays that escape, as the sky
     ) -> None:
         self.mesh = mesh
         self.engine = engine
@@ -272,6 +274,7 @@ class Gatherer:
         self.table = table  # the sky row stays 0: escaping rays are counted in float64
         self.interpolates = bool(table.any())
         self.sky = np.asarray(sky, float)
+        self.environment = environment
         # back faces of one-sided elements gather nothing
         rows = np.arange(2 * e + 2, dtype=np.int32)
         rows[1 : 2 * e : 2][~np.asarray(two_sided, bool)] = self.zero_row
@@ -414,6 +417,9 @@ class Gatherer:
         if self.sky.any():  # rays that escaped; not those below the surface, never cast
             escaped = row == self.sky_row
             mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
+        if self.environment is not None:
+            k = np.flatnonzero(row == self.sky_row)
+            mean += sum_rows(k // count, self.environment.lookup(d[k]), m) / count
         inv_t = np.reciprocal(np.maximum(dist, 1e-12)).reshape(m, count).mean(axis=1)
         return mean, emitted, inv_t.astype(float), row.reshape(m, count)
 

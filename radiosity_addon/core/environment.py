@@ -1,0 +1,121 @@
+"""Environment light: an equirectangular radiance map around the scene (Blender's
+Environment Texture on the world), in W·sr⁻¹·m⁻².
+
+Mapping (Cycles' ``direction_to_equirectangular``): a direction d in the map's frame
+lands at u = 0.5 − atan2(d_y, d_x) / 2π, v = 1 − acos(d_z) / π, with pixel rows stored
+bottom-up as Blender does (row 0 is the nadir, v = 0). Lookups take the nearest pixel.
+
+A sun in a map is a few pixels thousands of times brighter than the rest: cosine-gather
+rays find it too rarely, and the bake turns to speckle. ``split_suns`` takes such compact
+bright spots out as sun lights (exact shadow rays, no noise) and leaves the remainder,
+which is smooth enough to gather.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import luminance
+from .scene import SunLight
+
+SUN_CONTRAST = 20.0  # brighter than this × the map's mean luminance: a sun candidate
+SUN_RADIUS = np.radians(10.0)  # bright pixels within this of the brightest form one sun
+MAX_SUNS = 4
+
+
+@dataclass
+class EnvironmentMap:
+    """``radiance`` (H, W, 3) float32; ``rotation`` (3, 3) takes a world direction into
+    the map's frame (d_map = rotation @ d_world)."""
+
+    radiance: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self) -> None:
+        self.radiance = np.ascontiguousarray(self.radiance, dtype=np.float32)
+        self.rotation = np.asarray(self.rotation, dtype=np.float64)
+        if self.radiance.ndim != 3 or self.radiance.shape[2] != 3 or 0 in self.radiance.shape:
+            raise ValueError(f"environment radiance must be (H, W, 3), got {self.radiance.shape}")
+        if self.rotation.shape != (3, 3):
+            raise ValueError("environment rotation must be 3×3")
+
+    def lookup(self, dirs: np.ndarray) -> np.ndarray:
+        """(N, 3) float32 radiance seen along world directions ``dirs`` (N, 3), unit."""
+        h, w, _ = self.radiance.shape
+        d = np.asarray(dirs, np.float32) @ self.rotation.T.astype(np.float32)
+        u = 0.5 - np.arctan2(d[:, 1], d[:, 0]) * np.float32(0.5 / np.pi)
+        v = 1.0 - np.arccos(np.clip(d[:, 2], -1.0, 1.0)) * np.float32(1.0 / np.pi)
+        col = np.minimum((u * w).astype(np.int64), w - 1)
+        row = np.minimum((v * h).astype(np.int64), h - 1)
+        return np.take(self.radiance.reshape(-1, 3), row * w + col, axis=0)
+
+    def directions(self) -> np.ndarray:
+        """(H, W, 3) world direction of every pixel's centre."""
+        h, w, _ = self.radiance.shape
+        u = (np.arange(w) + 0.5) / w
+        v = (np.arange(h) + 0.5) / h
+        phi = np.pi - 2.0 * np.pi * u  # inverse of the mapping above
+        theta = np.pi * (1.0 - v)
+        st = np.sin(theta)[:, None]
+        d = np.stack(
+            [st * np.cos(phi)[None, :], st * np.sin(phi)[None, :],
+             np.broadcast_to(np.cos(theta)[:, None], (h, w))], axis=-1
+        )
+        return d @ self.rotation  # map frame -> world (rotation is orthonormal)
+
+    def solid_angles(self) -> np.ndarray:
+        """(H,) solid angle of one pixel in each row (sr); they sum to 4π over the map."""
+        h, w, _ = self.radiance.shape
+        z = np.cos(np.pi * (1.0 - np.arange(h + 1) / h))  # cos θ at the row edges
+        return (z[1:] - z[:-1]) * (2.0 * np.pi / w)
+
+    def mean(self) -> np.ndarray:
+        """(3,) radiance averaged over the sphere by solid angle (not by pixel)."""
+        om = self.solid_angles()
+        return (self.radiance.astype(np.float64) * om[:, None, None]).sum(axis=(0, 1)) / (
+            4.0 * np.pi
+        )
+
+
+def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
+    """Take compact bright spots out of ``env`` as sun lights.
+
+    A spot is every pixel brighter than ``SUN_CONTRAST`` × the mean luminance within
+    ``SUN_RADIUS`` of the brightest one. Each of its pixels keeps radiance at the
+    threshold (its own colour) and hands the rest to the sun, so the map and the suns
+    together hold the map's light exactly: the sun's irradiance is Σ ΔL·Ω, its direction
+    the ΔL·Ω-weighted mean, its angle that of a disc of the spot's solid angle. Bright
+    regions wider than that stay in the map (a big softbox is gathered well enough)."""
+    rad = env.radiance.astype(np.float64)
+    lum = luminance(rad)
+    threshold = SUN_CONTRAST * float(luminance(env.mean()))
+    suns: list[SunLight] = []
+    if threshold <= 0:
+        return env, suns
+    dirs = env.directions()
+    om = np.broadcast_to(env.solid_angles()[:, None], lum.shape)
+    residual = rad.copy()
+    taken = np.zeros(lum.shape, bool)
+    cos_r = np.cos(SUN_RADIUS)
+    for _ in range(MAX_SUNS):
+        cand = (lum > threshold) & ~taken
+        if not cand.any():
+            break
+        peak = np.unravel_index(np.argmax(np.where(cand, lum, -1.0)), lum.shape)
+        spot = cand & (dirs @ dirs[peak] >= cos_r)
+        taken |= spot
+        keep = rad[spot] * (threshold / lum[spot])[:, None]
+        delta = rad[spot] - keep
+        residual[spot] = keep
+        w = (delta * om[spot][:, None]).sum(axis=0)  # RGB irradiance at normal incidence
+        weight = luminance(delta) * om[spot]
+        axis = (dirs[spot] * weight[:, None]).sum(axis=0)
+        axis /= max(np.linalg.norm(axis), 1e-30)
+        omega = float(om[spot].sum())
+        angle = 2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0))
+        suns.append(SunLight(direction=axis, irradiance=w, angle=float(angle)))
+    if not suns:
+        return env, suns
+    return EnvironmentMap(residual.astype(np.float32), env.rotation), suns
