@@ -282,11 +282,11 @@ def test_world_sky_is_background_color_times_strength():
 
 def test_world_without_nodes_and_none():
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    assert np.all(lights.world_sky(None) == 0)
+    assert np.all(lights.world_light(None)[0] == 0)
     world = bpy.data.worlds.new("W")
     world.color = (0.1, 0.2, 0.3)
     world.node_tree.nodes.clear()  # no output: Cycles renders black
-    assert np.all(lights.world_sky(world) == 0)
+    assert np.all(lights.world_light(world)[0] == 0)
 
 
 def test_lights_that_do_not_light_are_dropped():

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..core.errors import BakeInputError
 from ..core.scene import SceneInput
-from .lights import convert_light, world_sky
+from .lights import convert_light, world_light
 from .materials import material_response
 from .scope import MESH_TYPES
 
@@ -446,9 +446,9 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
 
     if b.nt == 0:
         raise BakeInputError("Nothing to bake: no faces in the chosen objects")
-    sky = np.zeros(3)
+    sky, environment = np.zeros(3), None
     if include_world:
-        sky = world_sky(depsgraph.scene.world, b.warnings)
+        sky, environment = world_light(depsgraph.scene.world, b.warnings)
     normals = b.normals
     corner_normals = None if any(n is None for n in normals) else np.concatenate(normals)
     scene = SceneInput(
@@ -461,6 +461,7 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         corner_normals=corner_normals,
         lights=lights,
         sky=sky,
+        environment=environment,
     )
     tri_target = np.repeat(np.arange(len(b.targets), dtype=np.int64),
                            [t.tri_count for t in b.targets])

@@ -18,7 +18,8 @@ checked numerically against Cycles bakes in ``tests/test_blender_lights.py``):
   π·sin²(angle/2), so only unnormalised suns with an angle differ).
 * area: one-sided emitter along local -Z with radiance L = S / (π·A) (normalised) or S/π,
   A = size_u·|x-axis| × size_v·|y-axis| (× π/4 for DISK/ELLIPSE): total power is S.
-* world: uniform sky radiance = Background colour × strength.
+* world: uniform sky radiance = Background colour × strength; an equirectangular
+  Environment Texture is an environment map of its linear pixels × strength.
 """
 
 from __future__ import annotations
@@ -27,12 +28,14 @@ import math
 
 import numpy as np
 
+from ..core.environment import EnvironmentMap
 from ..core.scene import AreaLight, PointLight, SpotLight, SunLight
 from .materials import (
     _linked_from,
     _Unsupported,
     active_output,
     image_average_linear,
+    image_linear_pixels,
     uses_nodes,
 )
 
@@ -193,27 +196,33 @@ def convert_light(obj, light, matrix_world, warnings: list[str] | None = None):
     return None
 
 
-def world_sky(world, warnings: list[str] | None = None) -> np.ndarray:
-    """Uniform sky radiance (RGB) of ``world`` as Cycles' diffuse rays see it.
+def world_light(
+    world, warnings: list[str] | None = None
+) -> tuple[np.ndarray, EnvironmentMap | None]:
+    """The world as Cycles' diffuse rays see it: (uniform sky radiance RGB, environment
+    map or None).
 
-    Background node colour × strength through the active World Output; an Environment
-    Texture is reduced to its average colour (the uniform-sky part of it).  Without
-    nodes Cycles uses ``world.color``."""
+    Background node colour × strength through the active World Output. An equirectangular
+    Environment Texture becomes an environment map (× strength), turned by a Mapping node
+    between it and the Texture Coordinate's Generated output; other textures are reduced
+    to their average colour. Without nodes Cycles uses ``world.color``."""
+    none = np.zeros(3)
     if world is None:
-        return np.zeros(3)
+        return none, None
     vis = getattr(world, "cycles_visibility", None)
     if vis is not None and not getattr(vis, "diffuse", True):
-        return np.zeros(3)
+        return none, None
     tree = world.node_tree
     if not uses_nodes(world):
-        return np.array(world.color[:3], dtype=np.float64)
+        return np.array(world.color[:3], dtype=np.float64), None
     out = active_output(tree, "ShaderNodeOutputWorld")
     if out is None:
-        return np.zeros(3)
+        return none, None
     src = _linked_from(out.inputs["Surface"])
     if src is None:
-        return np.zeros(3)
+        return none, None
     node = src.node
+    env = None
     try:
         if node.bl_idname != "ShaderNodeBackground" or node.mute:
             raise _Unsupported(f"world shader '{node.name}' ({node.bl_idname})")
@@ -224,18 +233,71 @@ def world_sky(world, warnings: list[str] | None = None) -> np.ndarray:
         if csrc is None:
             color = np.array(node.inputs["Color"].default_value[:3], dtype=np.float64)
         elif csrc.node.bl_idname in ("ShaderNodeTexEnvironment", "ShaderNodeTexImage"):
-            if csrc.node.image is None:
+            tex = csrc.node
+            if tex.image is None:
                 raise _Unsupported("environment texture without image")
-            color, note = image_average_linear(csrc.node.image)
-            _warn(warnings, f"World '{world.name}': environment reduced to its average colour"
-                            + (f" ({note})" if note else ""))
+            equirect = (
+                tex.bl_idname == "ShaderNodeTexEnvironment"
+                and tex.projection == "EQUIRECTANGULAR"
+            )
+            if equirect:
+                rgb, note = image_linear_pixels(tex.image)
+                rotation = _environment_rotation(tex, world, warnings)
+                color = np.zeros(3)
+                radiance = rgb * np.float32(strength)
+                if not np.isfinite(radiance).all() or radiance.min() < 0:
+                    _warn(warnings, f"World '{world.name}': negative or non-finite "
+                                    "environment pixels set to 0")
+                    radiance = np.where(np.isfinite(radiance), np.maximum(radiance, 0), 0)
+                env = EnvironmentMap(radiance, rotation)
+                if note:
+                    _warn(warnings, f"World '{world.name}': {note}")
+            else:
+                color, note = image_average_linear(tex.image)
+                _warn(warnings, f"World '{world.name}': {tex.name} reduced to its average "
+                                "colour (only equirectangular environments are mapped)"
+                                + (f"; {note}" if note else ""))
         else:
             raise _Unsupported(f"background colour from '{csrc.node.name}'")
         sky = color * strength
     except _Unsupported as exc:
         _warn(warnings, f"World '{world.name}': {exc} not supported, using the world colour")
         sky = np.array(world.color[:3], dtype=np.float64)
+        env = None
     if not np.all(np.isfinite(sky)) or np.any(sky < 0.0):
         _warn(warnings, f"World '{world.name}': negative or non-finite sky set to 0")
         sky = np.where(np.isfinite(sky), np.clip(sky, 0.0, None), 0.0)
-    return sky
+    return sky, env
+
+
+def _environment_rotation(tex, world, warnings) -> np.ndarray:
+    """World → map rotation of an Environment Texture: identity when its Vector is
+    unlinked or the Generated coordinate (the view direction); a Mapping node's rotation
+    (and uniform scale, which a direction does not see) otherwise."""
+    src = _linked_from(tex.inputs["Vector"])
+    if src is None or _is_generated(src):
+        return np.eye(3)
+    node = src.node
+    if node.bl_idname != "ShaderNodeMapping" or node.mute:
+        _warn(warnings, f"World '{world.name}': environment vector from '{node.name}' "
+                        "not supported, unrotated")
+        return np.eye(3)
+    inner = _linked_from(node.inputs["Vector"])
+    kind = node.vector_type
+    sockets = [n for n in ("Location", "Rotation", "Scale") if n in node.inputs]
+    linked = [n for n in sockets if _linked_from(node.inputs[n]) is not None]
+    loc = np.array(node.inputs["Location"].default_value[:]) if "Location" in sockets else 0
+    scale = np.array(node.inputs["Scale"].default_value[:]) if "Scale" in sockets else np.ones(3)
+    if (inner is None or not _is_generated(inner) or linked or kind == "NORMAL"
+            or np.any(loc != 0) or not np.allclose(scale, scale[0]) or scale[0] <= 0):
+        _warn(warnings, f"World '{world.name}': Mapping node '{node.name}' supported only "
+                        "as a rotation of the Generated coordinate, unrotated")
+        return np.eye(3)
+    from mathutils import Euler
+
+    rot = np.array(Euler(node.inputs["Rotation"].default_value[:], "XYZ").to_matrix())
+    return rot.T if kind == "TEXTURE" else rot  # TEXTURE applies the inverse
+
+
+def _is_generated(socket) -> bool:
+    return socket.node.bl_idname == "ShaderNodeTexCoord" and socket.name == "Generated"

@@ -35,10 +35,10 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1.0 / 2.4) - 0.055)
 
 
-def image_average_linear(image) -> tuple[np.ndarray, str | None]:
-    """Mean scene-linear RGB of an image (what a uniformly sampled texture averages to).
+def image_linear_pixels(image, max_pixels: int = _MAX_IMAGE_PIXELS):
+    """(H, W, 3) float32 scene-linear RGB of an image, rows bottom-up as Blender stores
+    them (downscaled to at most ``max_pixels``), and a note on its colour space or None.
 
-    Averaging happens after linearisation: the mean of sRGB values is too dark.
     Float buffers are already scene-linear in Blender; byte buffers are in the image's
     colour space."""
     note = None
@@ -47,28 +47,36 @@ def image_average_linear(image) -> tuple[np.ndarray, str | None]:
         raise _Unsupported(f"image '{image.name}' has no pixels (missing file?)")
     tmp = None
     src = image
-    if w * h > _MAX_IMAGE_PIXELS:
+    if w * h > max_pixels:
         tmp = image.copy()
-        f = (_MAX_IMAGE_PIXELS / (w * h)) ** 0.5
+        f = (max_pixels / (w * h)) ** 0.5
         tmp.scale(max(1, int(w * f)), max(1, int(h * f)))
         src = tmp
     try:
-        n = src.size[0] * src.size[1]
-        px = np.empty(n * 4, dtype=np.float32)
+        w, h = src.size[:]
+        px = np.empty(w * h * 4, dtype=np.float32)
         src.pixels.foreach_get(px)
     finally:
         if tmp is not None:
             import bpy
 
             bpy.data.images.remove(tmp)
-    rgb = px.reshape(-1, 4)[:, :3].astype(np.float64)
+    rgb = px.reshape(h, w, 4)[..., :3]
     if not image.is_float:
         space = image.colorspace_settings.name
         if space not in _LINEAR_SPACES:
             if "sRGB" not in space:
                 note = f"image '{image.name}' colour space '{space}' treated as sRGB"
-            rgb = srgb_to_linear(rgb)
-    return rgb.mean(axis=0), note
+            rgb = srgb_to_linear(rgb).astype(np.float32)
+    return np.ascontiguousarray(rgb), note
+
+
+def image_average_linear(image) -> tuple[np.ndarray, str | None]:
+    """Mean scene-linear RGB of an image (what a uniformly sampled texture averages to).
+
+    Averaging happens after linearisation: the mean of sRGB values is too dark."""
+    rgb, note = image_linear_pixels(image)
+    return rgb.reshape(-1, 3).astype(np.float64).mean(axis=0), note
 
 
 def _linked_from(socket):

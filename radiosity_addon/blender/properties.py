@@ -191,7 +191,8 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     include_world: BoolProperty(
         name="World",
-        description="Use the world color as uniform sky light",
+        description="Light the scene with the world: its color, or its equirectangular "
+        "Environment Texture (a sun in it casts shadows)",
         default=True,
     )
 

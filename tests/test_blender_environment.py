@@ -1,0 +1,199 @@
+"""An equirectangular Environment Texture on the world: extraction against the image,
+bakes against closed forms and against Cycles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from radiosity_addon.blender import extract, scope  # noqa: E402
+from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
+from radiosity_addon.core.environment import EnvironmentMap  # noqa: E402
+from radiosity_addon.core.job import bake  # noqa: E402
+from radiosity_addon.core.settings import BakeSettings  # noqa: E402
+
+RHO = 0.8
+H, W = 128, 256
+FACES = {"+X": (1, 0, 0), "-X": (-1, 0, 0), "+Y": (0, 1, 0), "-Y": (0, -1, 0),
+         "+Z": (0, 0, 1), "-Z": (0, 0, -1)}
+
+
+def octant_map(h=H, w=W) -> np.ndarray:
+    """(H, W, 3) radiance: each channel 1.0 on one side of a world axis, 0.2 on the other
+    (R: x > 0, G: y > 0, B: z > 0). A face looking along an axis sees that channel's
+    bright half whole and the other two channels half bright: closed forms."""
+    d = EnvironmentMap(np.zeros((h, w, 3), np.float32)).directions()
+    return (0.2 + 0.8 * (d > 0)).astype(np.float32)
+
+
+def closed_form(normal) -> np.ndarray:
+    """ρ/π ∫ L cos dΩ for an octant map seen by a face looking along ± an axis."""
+    n = np.asarray(normal, float)
+    return RHO * np.where(n > 0, 1.0, np.where(n < 0, 0.2, 0.6))
+
+
+def _world_with_image(pixels: np.ndarray, strength=1.0, rotation_z=None, vector_type="POINT"):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = 256
+    sc.cycles.max_bounces = 1
+    sc.cycles.use_denoising = False
+    sc.cycles.seed = 1
+    h, w, _ = pixels.shape
+    img = bpy.data.images.new("env", w, h, float_buffer=True, alpha=False)
+    rgba = np.concatenate([pixels, np.ones((h, w, 1), np.float32)], axis=2)
+    img.pixels.foreach_set(rgba.reshape(-1))
+    world = bpy.data.worlds.new("World")
+    if world.node_tree is None:
+        world.use_nodes = True
+    nt = world.node_tree
+    bg = nt.nodes["Background"]
+    bg.inputs["Strength"].default_value = strength
+    tex = nt.nodes.new("ShaderNodeTexEnvironment")
+    tex.image = img
+    tex.interpolation = "Closest"  # the core looks up the nearest pixel
+    nt.links.new(tex.outputs["Color"], bg.inputs["Color"])
+    if rotation_z is not None:
+        coord = nt.nodes.new("ShaderNodeTexCoord")
+        mapping = nt.nodes.new("ShaderNodeMapping")
+        mapping.vector_type = vector_type
+        mapping.inputs["Rotation"].default_value = (0.0, 0.0, rotation_z)
+        nt.links.new(coord.outputs["Generated"], mapping.inputs["Vector"])
+        nt.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    sc.world = world
+    return sc, img
+
+
+def _cube():
+    bpy.ops.mesh.primitive_cube_add(size=1.0)
+    cube = bpy.context.active_object
+    mat = bpy.data.materials.new("Diffuse")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diff.inputs["Color"].default_value = (RHO, RHO, RHO, 1.0)
+    nt.links.new(diff.outputs[0], out.inputs["Surface"])
+    cube.data.materials.append(mat)
+    return cube
+
+
+def _extract():
+    ctx = bpy.context
+    objs = scope.collect_objects(ctx, ctx.view_layer, "VISIBLE")
+    return extract.extract_scene(ctx.evaluated_depsgraph_get(), objs)
+
+
+def _per_face(obj, name) -> dict[str, np.ndarray]:
+    """Mean colour of attribute ``name`` (CORNER) over each cube face, by its normal."""
+    me = obj.data
+    buf = np.empty(len(me.loops) * 4, np.float32)
+    me.attributes[name].data.foreach_get("color", buf)
+    rgb = buf.reshape(-1, 4)[:, :3]
+    out = {}
+    for poly in me.polygons:
+        key = next(k for k, n in FACES.items() if np.dot(poly.normal, n) > 0.99)
+        out[key] = rgb[list(poly.loop_indices)].mean(axis=0)
+    return out
+
+
+def _cycles(obj) -> dict[str, np.ndarray]:
+    me = obj.data
+    attr = me.color_attributes.new("cycles", "FLOAT_COLOR", "CORNER")
+    me.color_attributes.active_color = attr
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == obj)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+    return _per_face(obj, "cycles")
+
+
+def _ours(obj) -> dict[str, np.ndarray]:
+    ex = _extract()
+    res = bake(ex.scene, BakeSettings(seed=1, gather_rays=2048))
+    write_corner_colors(ex, res.corner_radiance, name="RB")
+    return _per_face(obj, "RB")
+
+
+def test_extraction_keeps_the_image_pixels_times_strength():
+    pixels = octant_map()
+    _world_with_image(pixels, strength=2.5)
+    _cube()
+    ex = _extract()
+    env = ex.scene.environment
+    assert env is not None and np.all(ex.scene.sky == 0)
+    np.testing.assert_allclose(env.radiance, 2.5 * pixels, rtol=1e-6)
+    np.testing.assert_array_equal(env.rotation, np.eye(3))
+    assert not [w for w in ex.warnings if "World" in w]
+
+
+def test_cube_faces_match_the_closed_form_and_cycles():
+    _world_with_image(octant_map())
+    cube = _cube()
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key, n in FACES.items():
+        want = closed_form(n)
+        np.testing.assert_allclose(ours[key], want, rtol=0.02, err_msg=f"ours {key}")
+        np.testing.assert_allclose(cycles[key], want, rtol=0.03, err_msg=f"Cycles {key}")
+
+
+@pytest.mark.parametrize("vector_type", ["POINT", "TEXTURE"])
+def test_mapping_rotation_turns_the_environment_as_cycles_does(vector_type):
+    _world_with_image(octant_map(), rotation_z=math.radians(90), vector_type=vector_type)
+    cube = _cube()
+    ex = _extract()
+    assert not np.allclose(ex.scene.environment.rotation, np.eye(3))
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key in ("+X", "-X", "+Y", "-Y"):
+        np.testing.assert_allclose(ours[key], cycles[key], rtol=0.03, err_msg=key)
+    # turned a quarter about Z: the ±X faces now see the G split, the ±Y faces the R one
+    assert abs(ours["+X"][1] - ours["-X"][1]) > 0.5 and abs(ours["+X"][0] - ours["-X"][0]) < 0.05
+
+
+def test_sun_in_the_environment_matches_cycles():
+    # a 1.5° spot 25 000× the sky, 50° above the horizon toward +X +Y: taken out as a sun
+    h, w = 512, 1024
+    d = EnvironmentMap(np.zeros((h, w, 3), np.float32)).directions()
+    el, az = math.radians(50), math.radians(30)
+    s = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    spot = d @ s >= math.cos(math.radians(1.5))
+    pixels = np.where(spot[..., None], 5000.0, 0.2).astype(np.float32) * np.float32([1, 0.9, 0.8])
+    _world_with_image(pixels)
+    cube = _cube()
+    ex = _extract()
+    assert len(ex.scene.lights) == 0  # the core splits the sun out itself
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key in ("+X", "+Y", "+Z"):  # the faces the sun reaches
+        np.testing.assert_allclose(ours[key], cycles[key], rtol=0.03, err_msg=key)
+    for key in ("-X", "-Y", "-Z"):  # the sun out of sight: the uniform 0.2 sky alone
+        np.testing.assert_allclose(ours[key], RHO * 0.2 * np.array([1, 0.9, 0.8]), rtol=0.01)
+
+
+def test_mirror_ball_is_reduced_to_its_average_with_a_warning():
+    pixels = octant_map()
+    _, img = _world_with_image(pixels)
+    bpy.context.scene.world.node_tree.nodes["Environment Texture"].projection = "MIRROR_BALL"
+    _cube()
+    ex = _extract()
+    assert ex.scene.environment is None
+    want = pixels.reshape(-1, 3).astype(float).mean(axis=0)  # per pixel, as the old fallback
+    np.testing.assert_allclose(ex.scene.sky, want, rtol=1e-6)
+    assert any("average" in w for w in ex.warnings)
+
+
+def test_mapping_with_a_location_is_not_guessed_at():
+    _world_with_image(octant_map(), rotation_z=math.radians(90))
+    nodes = bpy.context.scene.world.node_tree.nodes
+    nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.5)
+    _cube()
+    ex = _extract()
+    np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
+    assert any("Mapping node" in w for w in ex.warnings)
