@@ -10,7 +10,7 @@ From Python with ``bpy``::
     build_samples.build("cornell_box", cuts=16)     # into the current file (it is emptied first)
     build_samples.save("cornell_box", "/tmp/cb.blend")   # build + write (compressed)
 
-Scenes: cornell_box, window_room, lights_showcase, instances_modifiers.
+Scenes: cornell_box, window_room, lights_showcase, instances_modifiers, hdri_courtyard.
 ``cuts`` sets mesh density: every Cornell box quad is cut into cuts x cuts quads; the other
 scenes use an edge length of (scene size / cuts). Vertex positions depend only on this file
 (pure Python floats), so every Blender version builds identical meshes.
@@ -29,7 +29,9 @@ import bpy
 from mathutils import Vector
 
 DEFAULT_CUTS = 16
-SCENE_NAMES = ("cornell_box", "window_room", "lights_showcase", "instances_modifiers")
+SCENE_NAMES = (
+    "cornell_box", "window_room", "lights_showcase", "instances_modifiers", "hdri_courtyard"
+)
 _BLENDER5 = bpy.app.version >= (5, 0, 0)
 
 
@@ -744,11 +746,100 @@ def build_instances_modifiers(cuts: int) -> None:
     add_camera("camera", (0.3, -6.2, 2.6), lens=32.0, target=(0.0, 0.3, 0.6))
 
 
+# --------------------------------------------------------------------------- HDRI courtyard
+
+SKY_SIZE = (512, 256)  # equirectangular pixels, float (packed as a half-float EXR)
+SKY_SUN = {"elevation": 30.0, "azimuth": 255.0, "radius": 1.0, "irradiance": 3.0}
+
+
+def sky_pixels(w: int, h: int) -> list[float]:
+    """RGBA rows bottom-up (Blender's order) of a clear sky: horizon haze to a blue zenith,
+    dim ground, and a sun spot of ``SKY_SUN['radius']`` degrees whose radiance gives
+    ``SKY_SUN['irradiance']`` W/m² at normal incidence. Blender's mapping (Cycles'): pixel
+    (u, v) looks along θ = π (1 - v) from +z, φ = π - 2π u."""
+    el, az = math.radians(SKY_SUN["elevation"]), math.radians(SKY_SUN["azimuth"])
+    sun = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))
+    cos_r = math.cos(math.radians(SKY_SUN["radius"]))
+    rows = []
+    spot_omega = 0.0
+    for r in range(h):
+        theta = math.pi * (1.0 - (r + 0.5) / h)
+        omega = (math.cos(math.pi * (1 - (r + 1) / h)) - math.cos(math.pi * (1 - r / h)))
+        omega *= 2.0 * math.pi / w
+        row = []
+        for c in range(w):
+            phi = math.pi - 2.0 * math.pi * (c + 0.5) / w
+            d = (math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi),
+                 math.cos(theta))
+            is_sun = _dot(d, sun) >= cos_r
+            spot_omega += omega if is_sun else 0.0
+            row.append((d[2], is_sun))
+        rows.append(row)
+    sun_l = SKY_SUN["irradiance"] / spot_omega
+    out: list[float] = []
+    for row in rows:
+        for z, is_sun in row:
+            if is_sun:
+                rgb = (sun_l, 0.95 * sun_l, 0.85 * sun_l)
+            elif z > 0:
+                t = math.sqrt(z)  # haze near the horizon, blue overhead
+                haze, blue = (0.9, 0.85, 0.8), (0.12, 0.22, 0.45)
+                rgb = tuple((1 - t) * a + t * b for a, b in zip(haze, blue, strict=True))
+            else:
+                rgb = (0.06, 0.055, 0.05)
+            out += [*rgb, 1.0]
+    return out
+
+
+def set_environment(scene, w: int, h: int) -> None:
+    """World = Environment Texture of ``sky_pixels`` (packed into the file) through a
+    Mapping node that turns it about Z (rotation 0: artists turn the sun there)."""
+    img = bpy.data.images.new("sky", w, h, float_buffer=True, alpha=False)
+    img.pixels.foreach_set(sky_pixels(w, h))
+    img.file_format = "OPEN_EXR"
+    img.use_half_precision = True
+    img.pack()
+    world = bpy.data.worlds.new("world")
+    world.color = (0.3, 0.35, 0.45)
+    nt = _new_tree(world)
+    coord = nt.nodes.new("ShaderNodeTexCoord")
+    mapping = nt.nodes.new("ShaderNodeMapping")
+    tex = nt.nodes.new("ShaderNodeTexEnvironment")
+    tex.image = img
+    bg = nt.nodes.new("ShaderNodeBackground")
+    out = nt.nodes.new("ShaderNodeOutputWorld")
+    nt.links.new(coord.outputs["Generated"], mapping.inputs["Vector"])
+    nt.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], bg.inputs["Color"])
+    nt.links.new(bg.outputs["Background"], out.inputs["Surface"])
+    scene.world = world
+
+
+def build_hdri_courtyard(cuts: int) -> None:
+    scene = _setup_scene("hdri_courtyard", cuts, samples=256)
+    set_environment(scene, *SKY_SIZE)
+    h = 10.0 / cuts
+    m_ground = diffuse_material("paving", (0.5, 0.48, 0.45))
+    m_wall = diffuse_material("plaster", (0.8, 0.62, 0.45))
+    m_stone = diffuse_material("stone", (0.6, 0.6, 0.62))
+    mb = MeshBuilder()
+    mb.quad_h([(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)], h / 3)  # room for shadows
+    mb.to_object("ground", [m_ground])
+    # an L of walls open to the sun, low in the south (-y): the pillar's shadow climbs
+    # the north wall
+    add_box("wall_north", (-3.0, 2.0, 0.0), (3.0, 2.4, 2.5), h / 2, [m_wall])
+    add_box("wall_east", (2.6, -2.0, 0.0), (3.0, 2.0, 2.5), h / 2, [m_wall])
+    add_box("bench", (-1.5, 0.8, 0.0), (0.5, 1.3, 0.45), h / 4, [m_stone])
+    add_box("pillar", (0.8, -1.2, 0.0), (1.2, -0.8, 2.0), h / 4, [m_stone])
+    add_camera("camera", (-6.0, -6.5, 3.2), lens=28.0, target=(0.8, 0.6, 0.7))
+
+
 _BUILDERS = {
     "cornell_box": build_cornell_box,
     "window_room": build_window_room,
     "lights_showcase": build_lights_showcase,
     "instances_modifiers": build_instances_modifiers,
+    "hdri_courtyard": build_hdri_courtyard,
 }
 
 

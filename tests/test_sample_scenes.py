@@ -12,7 +12,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_blends"
-NAMES = ("cornell_box", "window_room", "lights_showcase", "instances_modifiers")
+NAMES = ("cornell_box", "window_room", "lights_showcase", "instances_modifiers", "hdri_courtyard")
 CUTS = 16
 
 
@@ -289,3 +289,32 @@ def test_instances_and_modifiers():
         and any(n.type == "EMISSION" for n in o.material_slots[0].material.node_tree.nodes)
     ]
     assert emissive
+
+
+# --------------------------------------------------------------------------- HDRI courtyard
+
+
+def test_hdri_courtyard_sky_is_a_packed_environment_with_its_sun():
+    from radiosity_addon.blender import extract, scope
+    from radiosity_addon.core.environment import split_suns
+
+    scene = load("hdri_courtyard")
+    assert not [o for o in scene.objects if o.type == "LIGHT"]  # the sky is the only light
+    tex = node_of(scene.world, "TEX_ENVIRONMENT")
+    assert tex.image.packed_file is not None and tex.image.is_float
+    assert tuple(tex.image.size) == load_builder().SKY_SIZE
+    ctx = bpy.context
+    ex = extract.extract_scene(
+        ctx.evaluated_depsgraph_get(), scope.collect_objects(ctx, ctx.view_layer, "VISIBLE")
+    )
+    assert ex.warnings == [] and ex.scene.environment is not None
+    _, suns = split_suns(ex.scene.environment)
+    assert len(suns) == 1
+    spec = load_builder().SKY_SUN
+    el, az = math.radians(spec["elevation"]), math.radians(spec["azimuth"])
+    want = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    assert math.degrees(math.acos(min(1.0, suns[0].direction @ want))) < 0.5
+    # the sun spot's pixels hold its irradiance (half floats: 0.1 %), in its colour
+    np.testing.assert_allclose(
+        suns[0].irradiance, spec["irradiance"] * np.array([1, 0.95, 0.85]), rtol=0.01
+    )
