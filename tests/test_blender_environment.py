@@ -4,6 +4,9 @@ bakes against closed forms and against Cycles."""
 from __future__ import annotations
 
 import math
+import subprocess
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -197,3 +200,50 @@ def test_mapping_with_a_location_is_not_guessed_at():
     ex = _extract()
     np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
     assert any("Mapping node" in w for w in ex.warnings)
+
+
+_BLENDER43_SCRIPT = textwrap.dedent("""\
+    import math, sys, types
+    sys.path[:0] = [{repo!r}, {tests!r}]
+    import bpy
+    import numpy as np
+    def deco(*a, **k):  # any pytest.mark.X / pytest.mark.X(...): leave the function as is
+        return a[0] if len(a) == 1 and callable(a[0]) and not k else (lambda f: f)
+
+    class Mark:
+        def __getattr__(self, name):
+            return deco
+
+    stub = types.ModuleType("pytest")
+    stub.importorskip = lambda name: bpy
+    stub.mark = Mark()
+    sys.modules["pytest"] = stub
+    import test_blender_environment as T
+    T.test_extraction_keeps_the_image_pixels_times_strength()
+    for vector_type, turn in (("POINT", 1), ("TEXTURE", -1)):
+        T._world_with_image(T.octant_map(), rotation_z=math.radians(90), vector_type=vector_type)
+        cube = T._cube()
+        env = T._extract().scene.environment
+        cycles = T._cycles(cube)
+        for key, n in T.FACES.items():
+            # Cycles 4.3 agrees with the closed form for the map turned the way we turn it
+            seen = np.round(env.rotation @ np.array(n, float))  # a quarter turn: axes
+            np.testing.assert_allclose(cycles[key], T.closed_form(seen), rtol=0.03,
+                                       err_msg=vector_type + key)
+        print("OK", vector_type, flush=True)
+    print("ALL-ENVIRONMENT-OK")
+""")
+
+
+@pytest.mark.blender_binary
+def test_environment_extraction_matches_cycles_in_blender_43(blender43, tmp_path):
+    here = Path(__file__).resolve().parent
+    script = tmp_path / "env43.py"
+    script.write_text(_BLENDER43_SCRIPT.format(repo=str(here.parent), tests=str(here)))
+    proc = subprocess.run(
+        [str(blender43), "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+         "--python", str(script)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0 and "ALL-ENVIRONMENT-OK" in proc.stdout, (
+        proc.stdout[-3000:] + proc.stderr[-3000:])
