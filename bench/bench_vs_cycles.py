@@ -45,6 +45,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -490,6 +491,7 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     baked = {"intersect": 0, "first_hit": 0, "occluded": 0}
     seen = set()
     patched = {}
+    lock = threading.Lock()  # the bake's workers query at once: += on a dict is not atomic
     for kind in ("intersect", "first_hit", "occluded"):
         original = getattr(raycast.EmbreeEngine, kind)
         patched[kind] = original
@@ -497,11 +499,13 @@ def replayed_embree(sc, settings, rays: int) -> dict:
         def record(self, origins, dirs, *args, _original=original, _kind=kind, **kw):
             tfar = args[0] if args else kw.get("tfar")
             # what the engine counts: rays bounded to nothing are not cast
-            baked[_kind] += len(origins) if tfar is None else int(np.count_nonzero(
-                np.asarray(tfar) > 0))
-            first = _kind not in seen  # every kind gets a rate of its own
-            seen.add(_kind)
-            if rng.random() < keep or first:
+            n = len(origins) if tfar is None else int(np.count_nonzero(np.asarray(tfar) > 0))
+            with lock:
+                baked[_kind] += n
+                first = _kind not in seen  # every kind gets a rate of its own
+                seen.add(_kind)
+                kept = rng.random() < keep or first
+            if kept:
                 calls.append((_kind, self._scene, np.array(origins, np.float32),
                               np.array(dirs, np.float32),
                               None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
