@@ -39,6 +39,8 @@ from .materials import (
     uses_nodes,
 )
 
+ENVIRONMENT_MAX_PIXELS = 2048 * 1024  # 0.18° a pixel: finer than diffuse light resolves
+
 
 def _warn(warnings: list[str] | None, msg: str) -> None:
     if warnings is not None:
@@ -241,7 +243,7 @@ def world_light(
                 and tex.projection == "EQUIRECTANGULAR"
             )
             if equirect:
-                rgb, note = image_linear_pixels(tex.image)
+                rgb, note = image_linear_pixels(tex.image, ENVIRONMENT_MAX_PIXELS)
                 rotation = _environment_rotation(tex, world, warnings)
                 color = np.zeros(3)
                 radiance = rgb * np.float32(strength)

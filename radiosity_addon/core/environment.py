@@ -54,15 +54,16 @@ class EnvironmentMap:
     def directions(self) -> np.ndarray:
         """(H, W, 3) world direction of every pixel's centre."""
         h, w, _ = self.radiance.shape
-        u = (np.arange(w) + 0.5) / w
-        v = (np.arange(h) + 0.5) / h
-        phi = np.pi - 2.0 * np.pi * u  # inverse of the mapping above
-        theta = np.pi * (1.0 - v)
-        st = np.sin(theta)[:, None]
-        d = np.stack(
-            [st * np.cos(phi)[None, :], st * np.sin(phi)[None, :],
-             np.broadcast_to(np.cos(theta)[:, None], (h, w))], axis=-1
-        )
+        rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+        return self.directions_of(rows, cols)
+
+    def directions_of(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """(..., 3) world direction of the centres of pixels (rows, cols)."""
+        h, w, _ = self.radiance.shape
+        phi = np.pi - 2.0 * np.pi * (np.asarray(cols) + 0.5) / w  # the mapping's inverse
+        theta = np.pi * (1.0 - (np.asarray(rows) + 0.5) / h)
+        st = np.sin(theta)
+        d = np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], axis=-1)
         return d @ self.rotation  # map frame -> world (rotation is orthonormal)
 
     def solid_angles(self) -> np.ndarray:
@@ -88,34 +89,35 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
     together hold the map's light exactly: the sun's irradiance is Σ ΔL·Ω, its direction
     the ΔL·Ω-weighted mean, its angle that of a disc of the spot's solid angle. Bright
     regions wider than that stay in the map (a big softbox is gathered well enough)."""
-    rad = env.radiance.astype(np.float64)
-    lum = luminance(rad)
+    lum = luminance(env.radiance)
     threshold = SUN_CONTRAST * float(luminance(env.mean()))
     suns: list[SunLight] = []
-    if threshold <= 0:
+    cand = np.flatnonzero(lum.reshape(-1) > threshold) if threshold > 0 else []
+    if not len(cand):
         return env, suns
-    dirs = env.directions()
-    om = np.broadcast_to(env.solid_angles()[:, None], lum.shape)
-    residual = rad.copy()
-    taken = np.zeros(lum.shape, bool)
+    # only the candidates' directions and radiance: a 2k map holds millions of pixels
+    h, w, _ = env.radiance.shape
+    dirs = env.directions_of(cand // w, cand % w)
+    rad = env.radiance.reshape(-1, 3)[cand].astype(np.float64)
+    om = env.solid_angles()[cand // w]
+    clum = lum.reshape(-1)[cand].astype(np.float64)
+    free = np.ones(len(cand), bool)
     cos_r = np.cos(SUN_RADIUS)
+    residual = env.radiance.copy()
     for _ in range(MAX_SUNS):
-        cand = (lum > threshold) & ~taken
-        if not cand.any():
+        if not free.any():
             break
-        peak = np.unravel_index(np.argmax(np.where(cand, lum, -1.0)), lum.shape)
-        spot = cand & (dirs @ dirs[peak] >= cos_r)
-        taken |= spot
-        keep = rad[spot] * (threshold / lum[spot])[:, None]
+        peak = int(np.argmax(np.where(free, clum, -1.0)))
+        spot = free & (dirs @ dirs[peak] >= cos_r)
+        free &= ~spot
+        keep = rad[spot] * (threshold / clum[spot])[:, None]
         delta = rad[spot] - keep
-        residual[spot] = keep
-        w = (delta * om[spot][:, None]).sum(axis=0)  # RGB irradiance at normal incidence
+        residual.reshape(-1, 3)[cand[spot]] = keep
+        irradiance = (delta * om[spot][:, None]).sum(axis=0)  # RGB, at normal incidence
         weight = luminance(delta) * om[spot]
         axis = (dirs[spot] * weight[:, None]).sum(axis=0)
         axis /= max(np.linalg.norm(axis), 1e-30)
         omega = float(om[spot].sum())
         angle = 2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0))
-        suns.append(SunLight(direction=axis, irradiance=w, angle=float(angle)))
-    if not suns:
-        return env, suns
-    return EnvironmentMap(residual.astype(np.float32), env.rotation), suns
+        suns.append(SunLight(direction=axis, irradiance=irradiance, angle=float(angle)))
+    return EnvironmentMap(residual, env.rotation), suns
