@@ -266,6 +266,8 @@ def _edge_vertices(sc) -> np.ndarray:
 
 
 def save_scene(sc, path: Path) -> None:
+    if sc.environment is not None:
+        raise NotImplementedError("the bench carries a uniform sky only, no environment map")
     np.savez(
         path,
         vertices=sc.vertices,

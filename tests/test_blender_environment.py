@@ -13,7 +13,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from radiosity_addon.blender import extract, scope  # noqa: E402
+from radiosity_addon.blender import extract, lights, scope  # noqa: E402
 from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
 from radiosity_addon.core.environment import EnvironmentMap  # noqa: E402
 from radiosity_addon.core.job import bake  # noqa: E402
@@ -39,7 +39,7 @@ def closed_form(normal) -> np.ndarray:
     return RHO * np.where(n > 0, 1.0, np.where(n < 0, 0.2, 0.6))
 
 
-def _world_with_image(pixels: np.ndarray, strength=1.0, rotation_z=None, vector_type="POINT"):
+def _world_with_image(pixels: np.ndarray, strength=1.0, rotation=None, vector_type="POINT"):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
     sc.render.engine = "CYCLES"
@@ -62,11 +62,11 @@ def _world_with_image(pixels: np.ndarray, strength=1.0, rotation_z=None, vector_
     tex.image = img
     tex.interpolation = "Closest"  # the core looks up the nearest pixel
     nt.links.new(tex.outputs["Color"], bg.inputs["Color"])
-    if rotation_z is not None:
+    if rotation is not None:
         coord = nt.nodes.new("ShaderNodeTexCoord")
         mapping = nt.nodes.new("ShaderNodeMapping")
         mapping.vector_type = vector_type
-        mapping.inputs["Rotation"].default_value = (0.0, 0.0, rotation_z)
+        mapping.inputs["Rotation"].default_value = rotation
         nt.links.new(coord.outputs["Generated"], mapping.inputs["Vector"])
         nt.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
     sc.world = world
@@ -150,7 +150,7 @@ def test_cube_faces_match_the_closed_form_and_cycles():
 
 @pytest.mark.parametrize("vector_type", ["POINT", "TEXTURE"])
 def test_mapping_rotation_turns_the_environment_as_cycles_does(vector_type):
-    _world_with_image(octant_map(), rotation_z=math.radians(90), vector_type=vector_type)
+    _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)), vector_type=vector_type)
     cube = _cube()
     ex = _extract()
     assert not np.allclose(ex.scene.environment.rotation, np.eye(3))
@@ -159,6 +159,43 @@ def test_mapping_rotation_turns_the_environment_as_cycles_does(vector_type):
         np.testing.assert_allclose(ours[key], cycles[key], rtol=0.03, err_msg=key)
     # turned a quarter about Z: the ±X faces now see the G split, the ±Y faces the R one
     assert abs(ours["+X"][1] - ours["-X"][1]) > 0.5 and abs(ours["+X"][0] - ours["-X"][0]) < 0.05
+
+
+def test_mapping_rotation_about_several_axes_composes_as_cycles_does():
+    # Euler XYZ (Rz Ry Rx): a turn about X then Z, not a quarter turn: every face sees
+    # a mix of the map's halves, and all six must agree with Cycles
+    _world_with_image(octant_map(), rotation=(math.radians(35), math.radians(-20),
+                                              math.radians(60)))
+    cube = _cube()
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key in FACES:
+        np.testing.assert_allclose(ours[key], cycles[key], rtol=0.03, err_msg=key)
+    assert np.ptp([ours[k][0] for k in FACES]) > 0.2  # the faces do differ
+
+
+def test_a_big_unsaved_image_is_read_whole_and_averaged_down():
+    # more pixels than are kept, and never saved: a copy of it would be blank
+    pixels = octant_map(h=1200, w=2400)
+    pixels[pixels.shape[0] // 2 + 100 : pixels.shape[0] // 2 + 140, 300:380] = 400.0
+    _world_with_image(pixels)
+    _cube()
+    env = _extract().scene.environment
+    assert env.radiance.shape[0] * env.radiance.shape[1] <= lights.ENVIRONMENT_MAX_PIXELS
+    full = EnvironmentMap(pixels)
+    np.testing.assert_allclose(env.mean(), full.mean(), rtol=0.01)
+
+
+def test_muted_nodes_are_read_as_cycles_reads_them():
+    _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)))
+    nodes = bpy.context.scene.world.node_tree.nodes
+    nodes["Mapping"].mute = True  # passes the Generated coordinate through: unrotated
+    _cube()
+    ex = _extract()
+    np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
+    assert not [w for w in ex.warnings if "World" in w]
+    nodes["Environment Texture"].mute = True
+    ex = _extract()
+    assert ex.scene.environment is None and any("muted" in w for w in ex.warnings)
 
 
 def test_sun_in_the_environment_matches_cycles():
@@ -193,7 +230,7 @@ def test_mirror_ball_is_reduced_to_its_average_with_a_warning():
 
 
 def test_mapping_with_a_location_is_not_guessed_at():
-    _world_with_image(octant_map(), rotation_z=math.radians(90))
+    _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)))
     nodes = bpy.context.scene.world.node_tree.nodes
     nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.5)
     _cube()
@@ -221,7 +258,8 @@ _BLENDER43_SCRIPT = textwrap.dedent("""\
     import test_blender_environment as T
     T.test_extraction_keeps_the_image_pixels_times_strength()
     for vector_type, turn in (("POINT", 1), ("TEXTURE", -1)):
-        T._world_with_image(T.octant_map(), rotation_z=math.radians(90), vector_type=vector_type)
+        T._world_with_image(T.octant_map(), rotation=(0, 0, math.radians(90)),
+                            vector_type=vector_type)
         cube = T._cube()
         env = T._extract().scene.environment
         cycles = T._cycles(cube)

@@ -7,6 +7,7 @@ from scenes import grid_quad
 import radiosity_addon.core.environment as environment
 from radiosity_addon.core.environment import EnvironmentMap, split_suns
 from radiosity_addon.core.errors import BakeInputError
+from radiosity_addon.core.geometry import luminance
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput
 from radiosity_addon.core.settings import BakeSettings
@@ -144,6 +145,48 @@ def test_split_suns_keeps_all_the_light_and_finds_the_sun():
     assert residual.radiance.max() < 0.05 * env.radiance.max()
 
 
+def test_sun_pixels_keep_the_threshold_in_their_colour():
+    env = sun_map([0.3, 0.4, np.sqrt(1 - 0.25)])
+    residual, _ = split_suns(env)
+    spot = env.radiance[..., 0] > 1000
+    threshold = environment.SUN_CONTRAST * luminance(env.mean())
+    np.testing.assert_allclose(luminance(residual.radiance[spot]), threshold, rtol=1e-5)
+    np.testing.assert_allclose(residual.radiance[spot] / residual.radiance[spot][:, :1],
+                               np.broadcast_to([1.0, 0.9, 0.8], (spot.sum(), 3)), rtol=1e-5)
+    np.testing.assert_array_equal(residual.radiance[~spot], env.radiance[~spot])
+
+
+def test_sun_of_a_turned_map_points_where_the_turned_map_looks():
+    # d_map = R d_world: a spot at s in the map is seen from the world along Rᵀ s
+    a, b = np.radians(30), np.radians(70)
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    rz = np.array([[np.cos(b), -np.sin(b), 0], [np.sin(b), np.cos(b), 0], [0, 0, 1]])
+    rot = rz @ rx
+    s = np.array([0.3, 0.4, np.sqrt(1 - 0.25)])
+    env = EnvironmentMap(sun_map(s).radiance, rotation=rot)
+    _, suns = split_suns(env)
+    assert len(suns) == 1
+    assert np.degrees(np.arccos(np.clip(suns[0].direction @ (rot.T @ s), -1, 1))) < 0.3
+    assert env.lookup(suns[0].direction[None])[0, 0] > 1000  # and the map agrees
+
+
+def test_two_spots_apart_are_two_suns_and_a_wide_glow_is_none():
+    s1 = np.array([np.cos(np.radians(40)), 0.0, np.sin(np.radians(40))])
+    s2 = np.array([np.cos(np.radians(48)), 0.0, np.sin(np.radians(48))])
+    two = env_from(lambda d: np.where((d @ s1 > np.cos(np.radians(1))) |
+                                      (d @ s2 > np.cos(np.radians(1))), 5000.0, 0.2)[..., None]
+                   * np.ones(3), h=256, w=512)
+    _, suns = split_suns(two)
+    assert len(suns) == 2
+    for want in (s1, s2):
+        assert max(sun.direction @ want for sun in suns) > np.cos(np.radians(0.3))
+    # a 15° cap 100× the rest is a wide light: gathered from the map, not a sun
+    wide = env_from(lambda d: np.where(d[..., 2:3] > np.cos(np.radians(15)), 100.0, 0.5)
+                    * np.ones(3), h=256, w=512)
+    residual, suns = split_suns(wide)
+    assert suns == [] and residual is wide
+
+
 def test_a_map_without_a_bright_spot_has_no_sun():
     env = env_from(lambda d: (1.5 + d[..., 2:3]) * np.ones(3))  # a smooth gradient
     residual, suns = split_suns(env)
@@ -185,3 +228,6 @@ def test_bad_environment_is_refused():
         bake(sc)
     with pytest.raises(ValueError, match="environment radiance"):
         EnvironmentMap(np.ones((8, 16)))
+    sc.environment = EnvironmentMap(np.ones((8, 16, 3)), rotation=np.diag([1.0, 2.0, 1.0]))
+    with pytest.raises(BakeInputError, match="rotation"):
+        bake(sc)

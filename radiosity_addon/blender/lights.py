@@ -236,6 +236,8 @@ def world_light(
             color = np.array(node.inputs["Color"].default_value[:3], dtype=np.float64)
         elif csrc.node.bl_idname in ("ShaderNodeTexEnvironment", "ShaderNodeTexImage"):
             tex = csrc.node
+            if tex.mute:
+                raise _Unsupported(f"muted texture '{tex.name}'")
             if tex.image is None:
                 raise _Unsupported("environment texture without image")
             equirect = (
@@ -280,6 +282,10 @@ def _environment_rotation(tex, world, warnings) -> np.ndarray:
     if src is None or _is_generated(src):
         return np.eye(3)
     node = src.node
+    if node.bl_idname == "ShaderNodeMapping" and node.mute:  # passes its vector through
+        inner = _linked_from(node.inputs["Vector"])
+        if inner is not None and _is_generated(inner):
+            return np.eye(3)
     if node.bl_idname != "ShaderNodeMapping" or node.mute:
         _warn(warnings, f"World '{world.name}': environment vector from '{node.name}' "
                         "not supported, unrotated")

@@ -8,6 +8,8 @@ artist can see why a bake does not match a render.  Node colours are scene-linea
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)  # Cycles' default surface for objects without material
@@ -45,23 +47,21 @@ def image_linear_pixels(image, max_pixels: int = _MAX_IMAGE_PIXELS):
     w, h = image.size[:]
     if w * h == 0:
         raise _Unsupported(f"image '{image.name}' has no pixels (missing file?)")
-    tmp = None
-    src = image
-    if w * h > max_pixels:
-        tmp = image.copy()
-        f = (max_pixels / (w * h)) ** 0.5
-        tmp.scale(max(1, int(w * f)), max(1, int(h * f)))
-        src = tmp
-    try:
-        w, h = src.size[:]
-        px = np.empty(w * h * 4, dtype=np.float32)
-        src.pixels.foreach_get(px)
-    finally:
-        if tmp is not None:
+    if w * h > max_pixels and _reloads(image):
+        tmp = image.copy()  # Blender scales it without holding the whole float buffer twice
+        try:
+            f = (max_pixels / (w * h)) ** 0.5
+            tmp.scale(max(1, int(w * f)), max(1, int(h * f)))
+            rgb = _pixels(tmp)
+        finally:
             import bpy
 
             bpy.data.images.remove(tmp)
-    rgb = px.reshape(h, w, 4)[..., :3]
+    else:  # a copy of an unsaved image is blank: read it and average blocks of pixels
+        rgb = _pixels(image)
+        k = int(np.ceil((w * h / max_pixels) ** 0.5))
+        if k > 1:
+            rgb = _block_mean(rgb, k)
     if not image.is_float:
         space = image.colorspace_settings.name
         if space not in _LINEAR_SPACES:
@@ -69,6 +69,35 @@ def image_linear_pixels(image, max_pixels: int = _MAX_IMAGE_PIXELS):
                 note = f"image '{image.name}' colour space '{space}' treated as sRGB"
             rgb = srgb_to_linear(rgb).astype(np.float32)
     return np.ascontiguousarray(rgb), note
+
+
+def _reloads(image) -> bool:
+    """Whether a copy of ``image`` holds its pixels: a file or packed data, not edited."""
+    import bpy
+
+    if image.is_dirty or image.source not in {"FILE", "SEQUENCE", "MOVIE"}:
+        return False
+    return image.packed_file is not None or os.path.isfile(bpy.path.abspath(image.filepath))
+
+
+def _pixels(image) -> np.ndarray:
+    w, h = image.size[:]
+    px = np.empty(w * h * 4, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    return px.reshape(h, w, 4)[..., :3]
+
+
+def _block_mean(rgb: np.ndarray, k: int) -> np.ndarray:
+    """Mean over k×k blocks (edge blocks over what they hold)."""
+    h, w, _ = rgb.shape
+    hh, ww = -(-h // k), -(-w // k)
+    pad = np.zeros((hh * k, ww * k, 3), np.float64)
+    cnt = np.zeros((hh * k, ww * k, 1))
+    pad[:h, :w] = rgb
+    cnt[:h, :w] = 1.0
+    s = pad.reshape(hh, k, ww, k, 3).sum(axis=(1, 3))
+    n = cnt.reshape(hh, k, ww, k, 1).sum(axis=(1, 3))
+    return (s / n).astype(np.float32)
 
 
 def image_average_linear(image) -> tuple[np.ndarray, str | None]:

@@ -21,7 +21,8 @@ from .geometry import luminance
 from .scene import SunLight
 
 SUN_CONTRAST = 20.0  # brighter than this × the map's mean luminance: a sun candidate
-SUN_RADIUS = np.radians(10.0)  # bright pixels within this of the brightest form one sun
+SUN_RADIUS = np.radians(10.0)  # a bright spot reaching further is no sun
+SPOT_GAP_PIXELS = 3.0  # candidates further out than this past the last: another spot
 MAX_SUNS = 4
 
 
@@ -40,11 +41,19 @@ class EnvironmentMap:
             raise ValueError(f"environment radiance must be (H, W, 3), got {self.radiance.shape}")
         if self.rotation.shape != (3, 3):
             raise ValueError("environment rotation must be 3×3")
+        self._identity = bool(np.array_equal(self.rotation, np.eye(3)))
+
+    def is_rotation(self) -> bool:
+        """Whether ``rotation`` is finite and orthonormal (lookups and directions assume it)."""
+        r = self.rotation
+        return bool(np.isfinite(r).all() and np.allclose(r @ r.T, np.eye(3), atol=1e-6))
 
     def lookup(self, dirs: np.ndarray) -> np.ndarray:
         """(N, 3) float32 radiance seen along world directions ``dirs`` (N, 3), unit."""
         h, w, _ = self.radiance.shape
-        d = np.asarray(dirs, np.float32) @ self.rotation.T.astype(np.float32)
+        d = np.asarray(dirs, np.float32)
+        if not self._identity:  # einsum, not `@`: no BLAS threads (see geometry.luminance)
+            d = np.einsum("nj,kj->nk", d, self.rotation.astype(np.float32))
         u = 0.5 - np.arctan2(d[:, 1], d[:, 0]) * np.float32(0.5 / np.pi)
         v = 1.0 - np.arccos(np.clip(d[:, 2], -1.0, 1.0)) * np.float32(1.0 / np.pi)
         col = np.minimum((u * w).astype(np.int64), w - 1)
@@ -83,12 +92,16 @@ class EnvironmentMap:
 def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
     """Take compact bright spots out of ``env`` as sun lights.
 
-    A spot is every pixel brighter than ``SUN_CONTRAST`` × the mean luminance within
-    ``SUN_RADIUS`` of the brightest one. Each of its pixels keeps radiance at the
-    threshold (its own colour) and hands the rest to the sun, so the map and the suns
-    together hold the map's light exactly: the sun's irradiance is Σ ΔL·Ω, its direction
-    the ΔL·Ω-weighted mean, its angle that of a disc of the spot's solid angle. Bright
-    regions wider than that stay in the map (a big softbox is gathered well enough)."""
+    Candidates are pixels brighter than ``SUN_CONTRAST`` × the map's mean luminance. From
+    the brightest one, a spot takes the candidates in order of their angle to it until
+    the next one lies more than a few pixels further out: the bright region around the
+    peak, not a second spot beside it. A spot that reaches past ``SUN_RADIUS`` is a wide
+    light (a softbox, bright haze): it stays in the map, which gathers it well enough.
+
+    Each pixel of a sun keeps radiance at the threshold (in its own colour) and hands the
+    rest to the sun, so the map and the suns together hold the map's light exactly: the
+    sun's irradiance is Σ ΔL·Ω, its direction the ΔL·Ω-weighted mean, its angle that of
+    a disc of the spot's solid angle."""
     lum = luminance(env.radiance)
     threshold = SUN_CONTRAST * float(luminance(env.mean()))
     suns: list[SunLight] = []
@@ -101,15 +114,19 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
     rad = env.radiance.reshape(-1, 3)[cand].astype(np.float64)
     om = env.solid_angles()[cand // w]
     clum = lum.reshape(-1)[cand].astype(np.float64)
+    gap = SPOT_GAP_PIXELS * np.pi / h  # further apart than this: not one spot
     free = np.ones(len(cand), bool)
-    cos_r = np.cos(SUN_RADIUS)
     residual = env.radiance.copy()
-    for _ in range(MAX_SUNS):
-        if not free.any():
-            break
+    while free.any() and len(suns) < MAX_SUNS:
         peak = int(np.argmax(np.where(free, clum, -1.0)))
-        spot = free & (dirs @ dirs[peak] >= cos_r)
-        free &= ~spot
+        idx = np.flatnonzero(free)
+        ang = np.arccos(np.clip(dirs[idx] @ dirs[peak], -1.0, 1.0))
+        order = np.argsort(ang, kind="stable")
+        steps = np.flatnonzero(np.diff(ang[order]) > gap)
+        spot = idx[order[: steps[0] + 1 if len(steps) else len(order)]]
+        free[spot] = False
+        if ang[order][len(spot) - 1] > SUN_RADIUS:
+            continue  # too wide for a sun: left in the map
         keep = rad[spot] * (threshold / clum[spot])[:, None]
         delta = rad[spot] - keep
         residual.reshape(-1, 3)[cand[spot]] = keep
@@ -120,4 +137,6 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
         omega = float(om[spot].sum())
         angle = 2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0))
         suns.append(SunLight(direction=axis, irradiance=irradiance, angle=float(angle)))
+    if not suns:
+        return env, suns
     return EnvironmentMap(residual, env.rotation), suns

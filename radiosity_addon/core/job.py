@@ -72,6 +72,8 @@ def validate(scene: SceneInput) -> None:
             raise BakeInputError("The environment must be an EnvironmentMap")
         if not np.isfinite(env.radiance).all() or env.radiance.min() < 0:
             raise BakeInputError("The environment map has negative or non-finite pixels")
+        if not env.is_rotation():
+            raise BakeInputError("The environment rotation is not a rotation matrix")
 
 
 def normalised(scene: SceneInput) -> tuple[SceneInput, np.ndarray, float]:
