@@ -7,7 +7,6 @@ from scenes import grid_quad
 import radiosity_addon.core.environment as environment
 from radiosity_addon.core.environment import EnvironmentMap, split_suns
 from radiosity_addon.core.errors import BakeInputError
-from radiosity_addon.core.geometry import luminance
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput
 from radiosity_addon.core.settings import BakeSettings
@@ -142,17 +141,14 @@ def test_split_suns_keeps_all_the_light_and_finds_the_sun():
     np.testing.assert_allclose(4 * np.pi * residual.mean() + sun.irradiance, total, rtol=1e-9)
     # the spot's solid angle, π (1.5°)² within the pixels' resolution, gives the angle
     assert np.degrees(sun.angle) == pytest.approx(3.0, rel=0.15)
-    assert residual.radiance.max() < 0.05 * env.radiance.max()
+    assert residual.radiance.max() == pytest.approx(0.2, rel=1e-6)  # the sky alone
 
 
-def test_sun_pixels_keep_the_threshold_in_their_colour():
+def test_sun_pixels_go_to_the_sun_and_the_rest_stays():
     env = sun_map([0.3, 0.4, np.sqrt(1 - 0.25)])
     residual, _ = split_suns(env)
     spot = env.radiance[..., 0] > 1000
-    threshold = environment.SUN_CONTRAST * luminance(env.mean())
-    np.testing.assert_allclose(luminance(residual.radiance[spot]), threshold, rtol=1e-5)
-    np.testing.assert_allclose(residual.radiance[spot] / residual.radiance[spot][:, :1],
-                               np.broadcast_to([1.0, 0.9, 0.8], (spot.sum(), 3)), rtol=1e-5)
+    assert spot.sum() > 10 and np.all(residual.radiance[spot] == 0)
     np.testing.assert_array_equal(residual.radiance[~spot], env.radiance[~spot])
 
 
@@ -170,7 +166,7 @@ def test_sun_of_a_turned_map_points_where_the_turned_map_looks():
     assert env.lookup(suns[0].direction[None])[0, 0] > 1000  # and the map agrees
 
 
-def test_two_spots_apart_are_two_suns_and_a_wide_glow_is_none():
+def test_two_spots_apart_are_two_suns():
     s1 = np.array([np.cos(np.radians(40)), 0.0, np.sin(np.radians(40))])
     s2 = np.array([np.cos(np.radians(48)), 0.0, np.sin(np.radians(48))])
     two = env_from(lambda d: np.where((d @ s1 > np.cos(np.radians(1))) |
@@ -180,11 +176,27 @@ def test_two_spots_apart_are_two_suns_and_a_wide_glow_is_none():
     assert len(suns) == 2
     for want in (s1, s2):
         assert max(sun.direction @ want for sun in suns) > np.cos(np.radians(0.3))
-    # a 15° cap 100× the rest is a wide light: gathered from the map, not a sun
-    wide = env_from(lambda d: np.where(d[..., 2:3] > np.cos(np.radians(15)), 100.0, 0.5)
-                    * np.ones(3), h=256, w=512)
-    residual, suns = split_suns(wide)
-    assert suns == [] and residual is wide
+
+
+@pytest.mark.parametrize("normal", [[0, 0, 1], [1, 0, 0.3]])
+def test_a_wide_bright_cap_is_several_suns_and_lights_as_the_map(normal):
+    # a 15° cap 100× the rest (a big softbox): wider than one sun, so several share it;
+    # a plane under it gets the map's own quadrature, smoothly (shadow rays, no speckle)
+    env = env_from(lambda d: np.where(d[..., 2:3] > np.cos(np.radians(15)), 100.0, 0.5)
+                   * np.ones(3), h=256, w=512)
+    residual, suns = split_suns(env)
+    assert 2 < len(suns) <= environment.MAX_SUNS
+    np.testing.assert_allclose(4 * np.pi * residual.mean() + sum(s.irradiance for s in suns),
+                               4 * np.pi * env.mean(), rtol=1e-6)  # the map is float32
+    sc = plane(normal)
+    sc.environment = env
+    got = bake(sc, BakeSettings(max_element_size=0.5)).corner_radiance.reshape(-1, 3)[:, 0]
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    d = env.directions()
+    cos = np.maximum(d @ n, 0) * env.solid_angles()[:, None]
+    want = RHO * (env.radiance[..., 0] * cos).sum() / np.pi
+    assert got.mean() == pytest.approx(want, rel=0.01)
+    assert got.std() / got.mean() < 0.02
 
 
 def test_a_map_without_a_bright_spot_has_no_sun():

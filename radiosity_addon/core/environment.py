@@ -21,9 +21,9 @@ from .geometry import luminance
 from .scene import SunLight
 
 SUN_CONTRAST = 20.0  # brighter than this × the map's mean luminance: a sun candidate
-SUN_RADIUS = np.radians(10.0)  # a bright spot reaching further is no sun
+SUN_RADIUS = np.radians(10.0)  # a sun is at most this wide (a wider light: several)
 SPOT_GAP_PIXELS = 3.0  # candidates further out than this past the last: another spot
-MAX_SUNS = 4
+MAX_SUNS = 16
 
 
 @dataclass
@@ -90,18 +90,20 @@ class EnvironmentMap:
 
 
 def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
-    """Take compact bright spots out of ``env`` as sun lights.
+    """Take the bright parts of ``env`` out as sun lights.
 
-    Candidates are pixels brighter than ``SUN_CONTRAST`` × the map's mean luminance. From
-    the brightest one, a spot takes the candidates in order of their angle to it until
-    the next one lies more than a few pixels further out: the bright region around the
-    peak, not a second spot beside it. A spot that reaches past ``SUN_RADIUS`` is a wide
-    light (a softbox, bright haze): it stays in the map, which gathers it well enough.
+    Candidates are pixels brighter than ``SUN_CONTRAST`` × the map's mean luminance (so
+    they cover at most 1/20 of the sphere). From the brightest one, a sun takes the
+    candidates in order of their angle to it, up to ``SUN_RADIUS`` or to the first gap of
+    a few pixels (a second spot beside it is a sun of its own); a wider bright region (a
+    softbox, a bright haze) is covered by several suns, up to ``MAX_SUNS``.
 
-    Each pixel of a sun keeps radiance at the threshold (in its own colour) and hands the
-    rest to the sun, so the map and the suns together hold the map's light exactly: the
-    sun's irradiance is Σ ΔL·Ω, its direction the ΔL·Ω-weighted mean, its angle that of
-    a disc of the spot's solid angle."""
+    A sun's pixels hand all their light to it and go black in the map, so the map and
+    the suns together hold the map's light exactly: the sun's irradiance is Σ L·Ω, its
+    direction the L·Ω-weighted mean, its angle that of a disc of the spot's solid angle.
+    (Keeping the threshold's radiance in them left a 15° softbox's pixels at 44 % for
+    the gather, and 3 % speckle.) What stays is at most 20× the mean: smooth enough for
+    the cosine gather."""
     lum = luminance(env.radiance)
     threshold = SUN_CONTRAST * float(luminance(env.mean()))
     suns: list[SunLight] = []
@@ -122,16 +124,14 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
         idx = np.flatnonzero(free)
         ang = np.arccos(np.clip(dirs[idx] @ dirs[peak], -1.0, 1.0))
         order = np.argsort(ang, kind="stable")
-        steps = np.flatnonzero(np.diff(ang[order]) > gap)
+        near = ang[order] <= SUN_RADIUS
+        steps = np.flatnonzero((np.diff(ang[order]) > gap) | ~near[1:])
         spot = idx[order[: steps[0] + 1 if len(steps) else len(order)]]
         free[spot] = False
-        if ang[order][len(spot) - 1] > SUN_RADIUS:
-            continue  # too wide for a sun: left in the map
-        keep = rad[spot] * (threshold / clum[spot])[:, None]
-        delta = rad[spot] - keep
-        residual.reshape(-1, 3)[cand[spot]] = keep
+        delta = rad[spot]  # the sun takes all of it: none left for the gather to find
+        residual.reshape(-1, 3)[cand[spot]] = 0.0
         irradiance = (delta * om[spot][:, None]).sum(axis=0)  # RGB, at normal incidence
-        weight = luminance(delta) * om[spot]
+        weight = clum[spot] * om[spot]
         axis = (dirs[spot] * weight[:, None]).sum(axis=0)
         axis /= max(np.linalg.norm(axis), 1e-30)
         omega = float(om[spot].sum())
