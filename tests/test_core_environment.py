@@ -166,6 +166,26 @@ def test_sun_of_a_turned_map_points_where_the_turned_map_looks():
     assert env.lookup(suns[0].direction[None])[0, 0] > 1000  # and the map agrees
 
 
+def test_a_sun_in_a_glow_is_as_sharp_as_its_core():
+    # a 0.5° core at 50 000 in a 6° glow at 60 (both sun pixels): 85 % of the light is
+    # in the core, so the disc spreads as √(0.15 · 6²/2 + 0.85 · 0.5²/2)·√2 ≈ 2.4° from
+    # the axis, about 5° across, not the glow's 12°
+    s = np.array([0.3, 0.4, np.sqrt(1 - 0.25)])
+
+    def fn(d):
+        c = d @ s
+        return np.where(c > np.cos(np.radians(0.5)), 50000.0,
+                        np.where(c > np.cos(np.radians(6)), 60.0, 0.2))[..., None] * np.ones(3)
+
+    env = env_from(fn, h=1024, w=2048)
+    _, suns = split_suns(env)
+    assert len(suns) == 1
+    assert np.degrees(suns[0].angle) == pytest.approx(4.8, rel=0.15)
+    # a uniform spot keeps its own size: radius 1.5°, 3° across (the pixels blur it a bit)
+    _, (sun,) = split_suns(sun_map(s))
+    assert np.degrees(sun.angle) == pytest.approx(3.0, rel=0.15)
+
+
 def test_two_spots_apart_are_two_suns():
     s1 = np.array([np.cos(np.radians(40)), 0.0, np.sin(np.radians(40))])
     s2 = np.array([np.cos(np.radians(48)), 0.0, np.sin(np.radians(48))])

@@ -100,7 +100,8 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
 
     A sun's pixels hand all their light to it and go black in the map, so the map and
     the suns together hold the map's light exactly: the sun's irradiance is Σ L·Ω, its
-    direction the L·Ω-weighted mean, its angle that of a disc of the spot's solid angle.
+    direction the L·Ω-weighted mean, its angle that of a disc whose light spreads as the
+    spot's.
     (Keeping the threshold's radiance in them left a 15° softbox's pixels at 44 % for
     the gather, and 3 % speckle.) What stays is at most 20× the mean: smooth enough for
     the cosine gather."""
@@ -134,8 +135,12 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
         weight = clum[spot] * om[spot]
         axis = (dirs[spot] * weight[:, None]).sum(axis=0)
         axis /= max(np.linalg.norm(axis), 1e-30)
-        omega = float(om[spot].sum())
-        angle = 2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0))
+        # the disc whose light spreads as far from the axis as the spot's does (a disc
+        # of radius a: mean θ² = a²/2), so a bright core in a faint glow casts the core's
+        # sharp shadow, not one as soft as the glow is wide
+        theta = np.arccos(np.clip(dirs[spot] @ axis, -1.0, 1.0))
+        m2 = float((weight * theta**2).sum() / max(weight.sum(), 1e-300))
+        angle = 2.0 * np.sqrt(2.0 * (m2 + (np.pi / h) ** 2 / 6))  # + a pixel's own spread
         suns.append(SunLight(direction=axis, irradiance=irradiance, angle=float(angle)))
     if not suns:
         return env, suns
