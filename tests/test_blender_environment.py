@@ -17,6 +17,7 @@ from radiosity_addon.blender import extract, lights, scope  # noqa: E402
 from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
 from radiosity_addon.core.environment import EnvironmentMap  # noqa: E402
 from radiosity_addon.core.job import bake  # noqa: E402
+from radiosity_addon.core.scene import SunLight  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
 
 RHO = 0.8
@@ -185,19 +186,6 @@ def test_a_big_unsaved_image_is_read_whole_and_averaged_down():
     np.testing.assert_allclose(env.mean(), full.mean(), rtol=0.01)
 
 
-def test_muted_nodes_are_read_as_cycles_reads_them():
-    _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)))
-    nodes = bpy.context.scene.world.node_tree.nodes
-    nodes["Mapping"].mute = True  # passes the Generated coordinate through: unrotated
-    _cube()
-    ex = _extract()
-    np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
-    assert not [w for w in ex.warnings if "World" in w]
-    nodes["Environment Texture"].mute = True
-    ex = _extract()
-    assert ex.scene.environment is None and any("muted" in w for w in ex.warnings)
-
-
 def test_sun_in_the_environment_matches_cycles():
     # a 1.5° spot 25 000× the sky, 50° above the horizon toward +X +Y: taken out as a sun
     h, w = 512, 1024
@@ -217,26 +205,87 @@ def test_sun_in_the_environment_matches_cycles():
         np.testing.assert_allclose(ours[key], RHO * 0.2 * np.array([1, 0.9, 0.8]), rtol=0.01)
 
 
-def test_mirror_ball_is_reduced_to_its_average_with_a_warning():
+def _faces_match_cycles(cube, rtol=0.03):
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key in FACES:
+        np.testing.assert_allclose(ours[key], cycles[key], rtol=rtol, err_msg=key)
+    return ours
+
+
+def test_the_world_probe_renders_the_map_in_the_core_s_mapping():
     pixels = octant_map()
-    _, img = _world_with_image(pixels)
+    _world_with_image(pixels)
+    from radiosity_addon.blender.world_probe import render_world
+
+    counts = {k: len(getattr(bpy.data, k)) for k in ("scenes", "objects", "cameras", "images")}
+    rendered = render_world(bpy.context.scene.world, size=(W, H), samples=16)
+    # the same pixels where a pixel is not cut by an octant's edge
+    assert np.median(np.abs(rendered - pixels)) < 1e-3
+    assert np.abs(rendered - pixels).mean() < 0.01
+    # and it leaves nothing behind
+    assert counts == {k: len(getattr(bpy.data, k)) for k in counts}
+
+
+def test_mirror_ball_is_rendered_and_matches_cycles():
+    _world_with_image(octant_map())
     bpy.context.scene.world.node_tree.nodes["Environment Texture"].projection = "MIRROR_BALL"
-    _cube()
+    cube = _cube()
     ex = _extract()
-    assert ex.scene.environment is None
-    want = pixels.reshape(-1, 3).astype(float).mean(axis=0)  # per pixel, as the old fallback
-    np.testing.assert_allclose(ex.scene.sky, want, rtol=1e-6)
-    assert any("average" in w for w in ex.warnings)
+    assert ex.scene.environment is not None and any("Cycles render" in w for w in ex.warnings)
+    _faces_match_cycles(cube)
 
 
-def test_mapping_with_a_location_is_not_guessed_at():
+def test_mapping_with_a_location_is_rendered_and_matches_cycles():
     _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)))
     nodes = bpy.context.scene.world.node_tree.nodes
     nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.5)
-    _cube()
+    cube = _cube()
+    assert any("Mapping node" in w for w in _extract().warnings)
+    _faces_match_cycles(cube)
+
+
+@pytest.mark.parametrize("physical", [True, False])
+def test_sky_texture_is_rendered_and_matches_cycles(physical):
+    _world_with_image(octant_map())
+    nt = bpy.context.scene.world.node_tree
+    sky = nt.nodes.new("ShaderNodeTexSky")
+    kinds = [i.identifier for i in sky.bl_rna.properties["sky_type"].enum_items]
+    # Nishita with a sun disc (Blender 5 calls it single/multiple scattering)
+    sky.sky_type = (("NISHITA" if "NISHITA" in kinds else "MULTIPLE_SCATTERING")
+                    if physical else "HOSEK_WILKIE")
+    if physical:
+        sky.sun_elevation, sky.sun_rotation = math.radians(35), math.radians(30)
+    nt.nodes["Background"].inputs["Strength"].default_value = 0.2 if physical else 1.0
+    nt.links.new(sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
+    cube = _cube()
+    ex = _extract()
+    suns = [light for light in ex.scene.lights if isinstance(light, SunLight)]
+    assert len(suns) == (1 if physical else 0)  # the sun disc, measured close up, as a lamp
+    if not physical:
+        ours = _faces_match_cycles(cube, rtol=0.03)
+        assert ours["+Z"].max() > 0.01  # it does light the cube
+        return
+    # Cycles spends its samples on the sun: the faces that see only the sky stay noisy
+    # (measured: -X 0.316 at 2048 samples, 0.308 at 4096; ours 0.292, and 0.293 from a
+    # panorama 16× finer). The faces the sun reaches are the check of the sun lamp.
+    bpy.context.scene.cycles.samples = 4096
+    ours, cycles = _ours(cube), _cycles(cube)
+    for key in FACES:
+        tol = 0.02 if key in ("+X", "+Y", "+Z") else 0.08
+        np.testing.assert_allclose(ours[key], cycles[key], rtol=tol, err_msg=key)
+
+
+def test_muted_nodes_are_read_as_cycles_reads_them():
+    _world_with_image(octant_map(), rotation=(0, 0, math.radians(90)))
+    nodes = bpy.context.scene.world.node_tree.nodes
+    nodes["Mapping"].mute = True  # passes the Generated coordinate through: unrotated
+    cube = _cube()
     ex = _extract()
     np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
-    assert any("Mapping node" in w for w in ex.warnings)
+    assert not [w for w in ex.warnings if "World" in w]
+    nodes["Environment Texture"].mute = True  # whatever Cycles makes of that: rendered
+    assert any("muted" in w for w in _extract().warnings)
+    _faces_match_cycles(cube)
 
 
 _BLENDER43_SCRIPT = textwrap.dedent("""\
@@ -269,6 +318,20 @@ _BLENDER43_SCRIPT = textwrap.dedent("""\
             np.testing.assert_allclose(cycles[key], T.closed_form(seen), rtol=0.03,
                                        err_msg=vector_type + key)
         print("OK", vector_type, flush=True)
+    T.test_the_world_probe_renders_the_map_in_the_core_s_mapping()
+    # Blender 4.3's Nishita sky: rendered, its sun disc measured close up as one lamp
+    T._world_with_image(T.octant_map())
+    nt = bpy.context.scene.world.node_tree
+    sky = nt.nodes.new("ShaderNodeTexSky")
+    sky.sky_type = "NISHITA"
+    sky.sun_elevation = math.radians(35)
+    nt.links.new(sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
+    T._cube()
+    ex = T._extract()
+    suns = ex.scene.lights
+    assert ex.scene.environment is not None and len(suns) == 1, suns
+    assert abs(math.degrees(suns[0].angle) - math.degrees(sky.sun_size)) < 0.15, suns
+    assert abs(math.degrees(math.asin(suns[0].direction[2])) - 35) < 0.3, suns
     print("ALL-ENVIRONMENT-OK")
 """)
 

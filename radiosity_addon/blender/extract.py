@@ -448,7 +448,8 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         raise BakeInputError("Nothing to bake: no faces in the chosen objects")
     sky, environment = np.zeros(3), None
     if include_world:
-        sky, environment = world_light(depsgraph.scene.world, b.warnings)
+        sky, environment, world_suns = world_light(depsgraph.scene.world, b.warnings)
+        lights = list(lights) + world_suns
     normals = b.normals
     corner_normals = None if any(n is None for n in normals) else np.concatenate(normals)
     scene = SceneInput(

@@ -19,7 +19,8 @@ checked numerically against Cycles bakes in ``tests/test_blender_lights.py``):
 * area: one-sided emitter along local -Z with radiance L = S / (π·A) (normalised) or S/π,
   A = size_u·|x-axis| × size_v·|y-axis| (× π/4 for DISK/ELLIPSE): total power is S.
 * world: uniform sky radiance = Background colour × strength; an equirectangular
-  Environment Texture is an environment map of its linear pixels × strength.
+  Environment Texture is an environment map of its linear pixels × strength; any other
+  world is rendered by Cycles into one (world_probe.py).
 """
 
 from __future__ import annotations
@@ -34,10 +35,10 @@ from .materials import (
     _linked_from,
     _Unsupported,
     active_output,
-    image_average_linear,
     image_linear_pixels,
     uses_nodes,
 )
+from .world_probe import PROBE_SIZE, has_light_path, world_environment
 
 ENVIRONMENT_MAX_PIXELS = 2048 * 1024  # 0.18° a pixel: finer than diffuse light resolves
 
@@ -200,107 +201,110 @@ def convert_light(obj, light, matrix_world, warnings: list[str] | None = None):
 
 def world_light(
     world, warnings: list[str] | None = None
-) -> tuple[np.ndarray, EnvironmentMap | None]:
+) -> tuple[np.ndarray, EnvironmentMap | None, list[SunLight]]:
     """The world as Cycles' diffuse rays see it: (uniform sky radiance RGB, environment
-    map or None).
+    map or None, sun lamps found in a rendered world).
 
-    Background node colour × strength through the active World Output. An equirectangular
-    Environment Texture becomes an environment map (× strength), turned by a Mapping node
-    between it and the Texture Coordinate's Generated output; other textures are reduced
-    to their average colour. Without nodes Cycles uses ``world.color``."""
+    A Background node's plain colour × strength is uniform sky; an equirectangular
+    Environment Texture on it becomes an environment map of its pixels (× strength),
+    turned by a Mapping node between it and the Texture Coordinate's Generated output.
+    Any other world shader (Sky Texture, mixed backgrounds, mirror balls, ...) is
+    rendered by Cycles into an environment map and sun lamps (see world_probe). Without
+    nodes Cycles uses ``world.color``."""
     none = np.zeros(3)
     if world is None:
-        return none, None
+        return none, None, []
     vis = getattr(world, "cycles_visibility", None)
     if vis is not None and not getattr(vis, "diffuse", True):
-        return none, None
+        return none, None, []
     tree = world.node_tree
     if not uses_nodes(world):
-        return np.array(world.color[:3], dtype=np.float64), None
+        return np.array(world.color[:3], dtype=np.float64), None, []
     out = active_output(tree, "ShaderNodeOutputWorld")
     if out is None:
-        return none, None
+        return none, None, []
     src = _linked_from(out.inputs["Surface"])
     if src is None:
-        return none, None
-    node = src.node
-    env = None
+        return none, None, []
+    env, suns = None, []
     try:
-        if node.bl_idname != "ShaderNodeBackground" or node.mute:
-            raise _Unsupported(f"world shader '{node.name}' ({node.bl_idname})")
-        if _linked_from(node.inputs["Strength"]) is not None:
-            raise _Unsupported("linked Background strength")
-        strength = float(node.inputs["Strength"].default_value)
-        csrc = _linked_from(node.inputs["Color"])
-        if csrc is None:
-            color = np.array(node.inputs["Color"].default_value[:3], dtype=np.float64)
-        elif csrc.node.bl_idname in ("ShaderNodeTexEnvironment", "ShaderNodeTexImage"):
-            tex = csrc.node
-            if tex.mute:
-                raise _Unsupported(f"muted texture '{tex.name}'")
-            if tex.image is None:
-                raise _Unsupported("environment texture without image")
-            equirect = (
-                tex.bl_idname == "ShaderNodeTexEnvironment"
-                and tex.projection == "EQUIRECTANGULAR"
-            )
-            if equirect:
-                rgb, note = image_linear_pixels(tex.image, ENVIRONMENT_MAX_PIXELS)
-                rotation = _environment_rotation(tex, world, warnings)
-                color = np.zeros(3)
-                radiance = rgb * np.float32(strength)
-                if not np.isfinite(radiance).all() or radiance.min() < 0:
-                    _warn(warnings, f"World '{world.name}': negative or non-finite "
-                                    "environment pixels set to 0")
-                    radiance = np.where(np.isfinite(radiance), np.maximum(radiance, 0), 0)
-                env = EnvironmentMap(radiance, rotation)
-                if note:
-                    _warn(warnings, f"World '{world.name}': {note}")
-            else:
-                color, note = image_average_linear(tex.image)
-                _warn(warnings, f"World '{world.name}': {tex.name} reduced to its average "
-                                "colour (only equirectangular environments are mapped)"
-                                + (f"; {note}" if note else ""))
-        else:
-            raise _Unsupported(f"background colour from '{csrc.node.name}'")
-        sky = color * strength
+        sky, env = _simple_world(src.node, world, warnings)
     except _Unsupported as exc:
-        _warn(warnings, f"World '{world.name}': {exc} not supported, using the world colour")
-        sky = np.array(world.color[:3], dtype=np.float64)
-        env = None
+        sky = np.zeros(3)
+        try:
+            env, suns = world_environment(world)
+            env = EnvironmentMap(_clean(env.radiance, world, warnings))
+        except Exception as err:  # noqa: BLE001 - any render failure: fall back, say why
+            _warn(warnings, f"World '{world.name}': {exc}, and rendering it failed ({err}): "
+                            "using the world colour")
+            sky = np.array(world.color[:3], dtype=np.float64)
+        else:
+            w, h = PROBE_SIZE
+            _warn(warnings, f"World '{world.name}': {exc}: lit by a {w} × {h} Cycles render "
+                            "of the world" + (" (its Light Path node sees camera rays)"
+                                              if has_light_path(world) else ""))
     if not np.all(np.isfinite(sky)) or np.any(sky < 0.0):
         _warn(warnings, f"World '{world.name}': negative or non-finite sky set to 0")
         sky = np.where(np.isfinite(sky), np.clip(sky, 0.0, None), 0.0)
-    return sky, env
+    return sky, env, suns
 
 
-def _environment_rotation(tex, world, warnings) -> np.ndarray:
+def _simple_world(node, world, warnings) -> tuple[np.ndarray, EnvironmentMap | None]:
+    """A Background node with a plain colour or an equirectangular Environment Texture,
+    read directly (exactly, and without a render); anything else raises _Unsupported."""
+    if node.bl_idname != "ShaderNodeBackground" or node.mute:
+        raise _Unsupported(f"world shader '{node.name}' ({node.bl_idname})")
+    if _linked_from(node.inputs["Strength"]) is not None:
+        raise _Unsupported("linked Background strength")
+    strength = float(node.inputs["Strength"].default_value)
+    csrc = _linked_from(node.inputs["Color"])
+    if csrc is None:
+        return np.array(node.inputs["Color"].default_value[:3], np.float64) * strength, None
+    tex = csrc.node
+    if tex.bl_idname != "ShaderNodeTexEnvironment" or tex.projection != "EQUIRECTANGULAR":
+        raise _Unsupported(f"background colour from '{tex.name}'")
+    if tex.mute:
+        raise _Unsupported(f"muted texture '{tex.name}'")
+    if tex.image is None:
+        raise _Unsupported(f"'{tex.name}' without image")
+    rgb, note = image_linear_pixels(tex.image, ENVIRONMENT_MAX_PIXELS)
+    rotation = _environment_rotation(tex)
+    if note:
+        _warn(warnings, f"World '{world.name}': {note}")
+    return np.zeros(3), EnvironmentMap(_clean(rgb * np.float32(strength), world, warnings),
+                                       rotation)
+
+
+def _clean(radiance: np.ndarray, world, warnings) -> np.ndarray:
+    if not np.isfinite(radiance).all() or radiance.min() < 0:
+        _warn(warnings, f"World '{world.name}': negative or non-finite environment pixels "
+                        "set to 0")
+        radiance = np.where(np.isfinite(radiance), np.maximum(radiance, 0), 0)
+    return radiance.astype(np.float32)
+
+
+def _environment_rotation(tex) -> np.ndarray:
     """World → map rotation of an Environment Texture: identity when its Vector is
     unlinked or the Generated coordinate (the view direction); a Mapping node's rotation
-    (and uniform scale, which a direction does not see) otherwise."""
+    (and uniform scale, which a direction does not see) of it. Anything else raises
+    _Unsupported (and the world is rendered instead)."""
     src = _linked_from(tex.inputs["Vector"])
     if src is None or _is_generated(src):
         return np.eye(3)
     node = src.node
-    if node.bl_idname == "ShaderNodeMapping" and node.mute:  # passes its vector through
-        inner = _linked_from(node.inputs["Vector"])
-        if inner is not None and _is_generated(inner):
-            return np.eye(3)
-    if node.bl_idname != "ShaderNodeMapping" or node.mute:
-        _warn(warnings, f"World '{world.name}': environment vector from '{node.name}' "
-                        "not supported, unrotated")
+    inner = _linked_from(node.inputs["Vector"]) if "Vector" in node.inputs else None
+    if node.bl_idname != "ShaderNodeMapping" or inner is None or not _is_generated(inner):
+        raise _Unsupported(f"environment vector from '{node.name}'")
+    if node.mute:  # passes the Generated coordinate through
         return np.eye(3)
-    inner = _linked_from(node.inputs["Vector"])
     kind = node.vector_type
     sockets = [n for n in ("Location", "Rotation", "Scale") if n in node.inputs]
     linked = [n for n in sockets if _linked_from(node.inputs[n]) is not None]
     loc = np.array(node.inputs["Location"].default_value[:]) if "Location" in sockets else 0
     scale = np.array(node.inputs["Scale"].default_value[:]) if "Scale" in sockets else np.ones(3)
-    if (inner is None or not _is_generated(inner) or linked or kind == "NORMAL"
-            or np.any(loc != 0) or not np.allclose(scale, scale[0]) or scale[0] <= 0):
-        _warn(warnings, f"World '{world.name}': Mapping node '{node.name}' supported only "
-                        "as a rotation of the Generated coordinate, unrotated")
-        return np.eye(3)
+    if (linked or kind == "NORMAL" or np.any(loc != 0) or not np.allclose(scale, scale[0])
+            or scale[0] <= 0):
+        raise _Unsupported(f"Mapping node '{node.name}' beyond a rotation")
     from mathutils import Euler
 
     rot = np.array(Euler(node.inputs["Rotation"].default_value[:], "XYZ").to_matrix())
