@@ -336,6 +336,37 @@ def test_blender_c_radiosity_bake_with_installed_extension(blender43, extension_
     assert (tmp_path / "a.blend").is_file() and (tmp_path / "b.blend").is_file()
     assert digest(src) == before
 
+    # a world Cycles renders for the bake (a Sky Texture): under `-c` a scene removed after
+    # a render once took Blender 4.3 down; and nothing of the probe stays in the file
+    sky = tmp_path / "sky.blend"
+    script = tmp_path / "mksky.py"
+    script.write_text(textwrap.dedent(f"""\
+        import bpy, math
+        nt = bpy.context.scene.world.node_tree
+        sky = nt.nodes.new("ShaderNodeTexSky")
+        sky.sky_type = "NISHITA"
+        sky.sun_elevation = math.radians(30)
+        bg = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBackground")
+        bg.inputs["Strength"].default_value = 0.05
+        nt.links.new(sky.outputs["Color"], bg.inputs["Color"])
+        bpy.ops.wm.save_as_mainfile(filepath={str(sky)!r})
+    """))
+    courtyard = REPO / "sample_blends" / "hdri_courtyard.blend"
+    proc = blender("-b", "--factory-startup", courtyard, "--python", script)
+    assert proc.returncode == 0 and sky.is_file(), proc.stdout[-2000:] + proc.stderr[-2000:]
+    for args in (("-c", "radiosity_bake", sky, "-o", tmp_path / "sky_a.blend"),
+                 ("-b", sky, "-c", "radiosity_bake", "-o", tmp_path / "sky_b.blend")):
+        proc = blender(*args, *FAST)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        assert "Radiosity baked" in proc.stdout and "Cycles render" in proc.stdout + proc.stderr
+    check = tmp_path / "scenes.py"
+    check.write_text("import bpy\nprint('SCENES', sorted(s.name for s in bpy.data.scenes),"
+                     " len(bpy.data.cameras), len(bpy.data.images))\n")
+    before = blender("-b", sky, "--python", check).stdout
+    after = blender("-b", tmp_path / "sky_a.blend", "--python", check).stdout
+    line = [ln for ln in before.splitlines() if ln.startswith("SCENES")]
+    assert line and line == [ln for ln in after.splitlines() if ln.startswith("SCENES")]
+
     proc = blender("-c", "radiosity_bake", "--no-such-option")
     assert_clean_error(proc, "unrecognized arguments", code=2)
     proc = blender("-c", "radiosity_bake", tmp_path / "missing.blend", "-o", tmp_path / "c.blend")

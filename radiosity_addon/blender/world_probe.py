@@ -160,9 +160,8 @@ def render_world(world, size: tuple[int, int] = PROBE_SIZE, samples: int = PROBE
         for im in [im for im in bpy.data.images if im.type == "RENDER_RESULT"]:
             if im.name not in results:  # the render made it: not the artist's
                 bpy.data.images.remove(im)
-        bpy.data.objects.remove(cam)
-        bpy.data.cameras.remove(cam_data)
-        bpy.data.scenes.remove(scene)
+        # in one call: scenes.remove() after a render crashed Blender 4.3 under `-c`
+        bpy.data.batch_remove([cam, cam_data, scene])
         shutil.rmtree(tmpdir, ignore_errors=True)
 
 
