@@ -348,3 +348,74 @@ def test_environment_extraction_matches_cycles_in_blender_43(blender43, tmp_path
     )
     assert proc.returncode == 0 and "ALL-ENVIRONMENT-OK" in proc.stdout, (
         proc.stdout[-3000:] + proc.stderr[-3000:])
+
+
+def _total_light(ex) -> np.ndarray:
+    """∫ L dΩ of what the extraction hands the core: its map plus its sun lamps."""
+    env = ex.scene.environment
+    return 4 * np.pi * env.mean() + sum((s.irradiance for s in ex.scene.lights), np.zeros(3))
+
+
+@pytest.mark.parametrize("radius_deg", [1.0, 12.0])
+def test_a_rendered_world_keeps_the_light_of_a_sun_and_of_a_wide_glow(radius_deg):
+    # the image's own light against what the render path (forced by a Mapping location
+    # too small to move anything) extracts: a wide bright cap must not be counted once
+    # per close-up
+    h, w = 256, 512
+    d = EnvironmentMap(np.zeros((h, w, 3), np.float32)).directions()
+    s = np.array([0.3, 0.4, np.sqrt(1 - 0.25)])
+    pixels = np.where((d @ s >= math.cos(math.radians(radius_deg)))[..., None],
+                      2000.0 if radius_deg < 5 else 100.0, 0.3).astype(np.float32) * np.ones(3,
+                                                                                      np.float32)
+    _world_with_image(pixels, rotation=(0.0, 0.0, 0.0))
+    bpy.context.scene.world.node_tree.nodes["Mapping"].inputs["Location"].default_value = (
+        0.0, 0.0, 1e-5)
+    _cube()
+    ex = _extract()
+    assert any("Cycles render" in w for w in ex.warnings)
+    want = 4 * np.pi * EnvironmentMap(pixels).mean()
+    np.testing.assert_allclose(_total_light(ex), want, rtol=0.03)
+
+
+def test_a_world_hidden_from_the_camera_still_lights():
+    pixels = octant_map()
+    _world_with_image(pixels, rotation=(0.0, 0.0, 0.0))
+    world = bpy.context.scene.world
+    world.node_tree.nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 1e-5)
+    world.cycles_visibility.camera = False  # a common way to hide an HDRI behind a scene
+    _cube()
+    ex = _extract()
+    np.testing.assert_allclose(_total_light(ex), 4 * np.pi * EnvironmentMap(pixels).mean(),
+                               rtol=0.02)
+    assert world.cycles_visibility.camera is False  # the artist's world is untouched
+
+
+def test_light_path_is_read_as_a_diffuse_bounce():
+    # "Is Camera Ray": a dim backdrop for the camera, strength 5 for the light
+    pixels = octant_map()
+    _world_with_image(pixels)
+    nt = bpy.context.scene.world.node_tree
+    path = nt.nodes.new("ShaderNodeLightPath")
+    mix = nt.nodes.new("ShaderNodeMix")
+    mix.data_type = "FLOAT"
+    mix.inputs["A"].default_value, mix.inputs["B"].default_value = 5.0, 0.05
+    nt.links.new(path.outputs["Is Camera Ray"], mix.inputs["Factor"])
+    nt.links.new(mix.outputs["Result"], nt.nodes["Background"].inputs["Strength"])
+    cube = _cube()
+    ex = _extract()
+    assert any("Light Path" in w for w in ex.warnings)
+    np.testing.assert_allclose(_total_light(ex), 5 * 4 * np.pi * EnvironmentMap(pixels).mean(),
+                               rtol=0.02)
+    _faces_match_cycles(cube)  # Cycles' bake sees diffuse rays too
+
+
+def test_a_missing_image_falls_back_to_the_world_colour_not_magenta():
+    _world_with_image(octant_map())
+    world = bpy.context.scene.world
+    world.color = (0.1, 0.2, 0.3)
+    world.node_tree.nodes["Environment Texture"].image = None
+    _cube()
+    ex = _extract()
+    assert ex.scene.environment is None
+    np.testing.assert_allclose(ex.scene.sky, [0.1, 0.2, 0.3], rtol=1e-6)
+    assert any("without pixels" in w for w in ex.warnings)

@@ -38,7 +38,7 @@ from .materials import (
     image_linear_pixels,
     uses_nodes,
 )
-from .world_probe import PROBE_SIZE, has_light_path, world_environment
+from .world_probe import PROBE_SIZE, world_environment
 
 ENVIRONMENT_MAX_PIXELS = 2048 * 1024  # 0.18° a pixel: finer than diffuse light resolves
 
@@ -232,8 +232,7 @@ def world_light(
     except _Unsupported as exc:
         sky = np.zeros(3)
         try:
-            env, suns = world_environment(world)
-            env = EnvironmentMap(_clean(env.radiance, world, warnings))
+            env, suns, notes = world_environment(world)
         except Exception as err:  # noqa: BLE001 - any render failure: fall back, say why
             _warn(warnings, f"World '{world.name}': {exc}, and rendering it failed ({err}): "
                             "using the world colour")
@@ -241,8 +240,7 @@ def world_light(
         else:
             w, h = PROBE_SIZE
             _warn(warnings, f"World '{world.name}': {exc}: lit by a {w} × {h} Cycles render "
-                            "of the world" + (" (its Light Path node sees camera rays)"
-                                              if has_light_path(world) else ""))
+                            "of the world" + "".join(f"; {n}" for n in notes))
     if not np.all(np.isfinite(sky)) or np.any(sky < 0.0):
         _warn(warnings, f"World '{world.name}': negative or non-finite sky set to 0")
         sky = np.where(np.isfinite(sky), np.clip(sky, 0.0, None), 0.0)

@@ -1,15 +1,17 @@
 """Any world shader as light: Cycles renders the world alone, so Sky Textures, mixed
 backgrounds, mirror balls and whatever else the node tree does are seen as Cycles sees
-them (by camera rays: a Light Path node that tells camera rays from diffuse ones is read
-as for camera rays).
+them. The render looks at a copy of the world as a diffuse ray would: camera visibility
+on, and a Light Path node's outputs (at the top of the tree) set to a diffuse bounce's.
 
 1. A coarse equirectangular panorama (camera at the origin turned (90°, 0, -90°): it
    looks along +X with +Z up, which puts the panorama in the core's mapping).
 2. A sun disc is a fraction of a coarse pixel, so the panorama's few samples in it are
-   noise (±10 % and worse). Each bright spot of the panorama (environment.split_suns) is
-   rendered again through a narrow camera aimed at it, where the disc covers hundreds of
-   pixels; its light there becomes a sun lamp, and the panorama's spot pixels take the
-   sky level around it.
+   noise (±10 % and worse). Each compact bright spot (environment.find_spots) is rendered
+   again through a narrow camera aimed at it, where the disc covers hundreds of pixels.
+   The close-up's pixels that fall in the spot's own panorama pixels become a sun lamp
+   (their light above the sky around them), and those panorama pixels take that sky
+   level: the spot's light is counted once. Wider bright regions stay in the panorama,
+   where the core's split_suns turns them into suns of exactly their light.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import tempfile
 
 import numpy as np
 
-from ..core.environment import SUN_CONTRAST, EnvironmentMap, split_suns
+from ..core.environment import EnvironmentMap, find_spots, spot_threshold, sun_of
 from ..core.geometry import luminance
 from ..core.scene import SunLight
 
@@ -30,64 +32,134 @@ PROBE_SAMPLES = 16
 CROP_PIXELS = 128  # a spot's close-up, square
 CROP_SAMPLES = 16
 CROP_MIN_FOV = math.radians(3.0)
+COMPACT = math.radians(3.0)  # spots reaching further from their axis are left as they are
+
+# a diffuse bounce off a surface, as Light Path reports it
+_DIFFUSE_RAY = {
+    "Is Camera Ray": 0.0, "Is Shadow Ray": 0.0, "Is Diffuse Ray": 1.0, "Is Glossy Ray": 0.0,
+    "Is Singular Ray": 0.0, "Is Reflection Ray": 1.0, "Is Transmission Ray": 0.0,
+    "Is Volume Scatter Ray": 0.0, "Ray Depth": 1.0, "Diffuse Depth": 1.0,
+    "Glossy Depth": 0.0, "Transparent Depth": 0.0, "Transmission Depth": 0.0,
+}
 
 
-def world_environment(world) -> tuple[EnvironmentMap, list[SunLight]]:
-    """The world rendered as (environment map without its suns, the suns)."""
-    pano = EnvironmentMap(render_world(world))
-    _, coarse = split_suns(pano)
-    if not coarse:
-        return pano, []
-    threshold = SUN_CONTRAST * float(luminance(pano.mean()))
-    radiance = pano.radiance.copy()
-    h, w, _ = radiance.shape
-    dirs = pano.directions().reshape(-1, 3)
-    suns = []
-    for sun in coarse:
-        fov = max(CROP_MIN_FOV, 3.0 * sun.angle + 4.0 * math.pi / h)
-        close = _sun_from_crop(world, sun.direction, fov, threshold)
-        if close is None:
-            continue
-        suns.append(close)
-        # the panorama's pixels of this spot: the sky level around it
-        near = dirs @ sun.direction > math.cos(fov / 2)
-        spot = near & (luminance(radiance.reshape(-1, 3)) > threshold)
-        ring = near & ~spot
-        level = np.median(radiance.reshape(-1, 3)[ring], axis=0) if ring.any() else 0.0
-        radiance.reshape(-1, 3)[spot] = level
-    return EnvironmentMap(radiance), suns
+def world_environment(world) -> tuple[EnvironmentMap, list[SunLight], list[str]]:
+    """The world rendered as (environment map without its compact suns, those suns,
+    notes for the report). Raises RuntimeError where the render would not be the light
+    Cycles bakes with (an image without pixels renders magenta)."""
+    import bpy
+
+    world = getattr(world, "original", world)  # an evaluated copy cannot go into a scene
+    _check_images(world.node_tree)
+    notes = []
+    view = world.copy()
+    try:
+        if _as_diffuse_ray(view.node_tree):
+            notes.append("its Light Path node read as for a diffuse bounce")
+        if _in_groups(view.node_tree, "ShaderNodeLightPath"):
+            notes.append("a Light Path node inside a group is read as for camera rays")
+        vis = getattr(view, "cycles_visibility", None)
+        if vis is not None:
+            vis.camera = True
+        pano = EnvironmentMap(_finite(render_world(view)))
+        suns = []
+        radiance = pano.radiance.copy()
+        h, w, _ = radiance.shape
+        threshold = spot_threshold(pano)
+        for px in find_spots(pano):
+            dirs = pano.directions_of(px // w, px % w)
+            axis = dirs.mean(axis=0)
+            axis /= np.linalg.norm(axis)
+            reach = float(np.arccos(np.clip(dirs @ axis, -1.0, 1.0)).max()) + math.pi / h
+            if reach > COMPACT:
+                continue  # a wide light: the core splits it from the panorama exactly
+            fov = max(CROP_MIN_FOV, 2.0 * reach + 6.0 * math.pi / h)
+            try:
+                got = _sun_from_crop(view, pano, px, axis, fov, threshold)
+            except Exception:  # noqa: BLE001 - this spot stays in the panorama
+                continue
+            if got is None:
+                continue
+            sun, sky = got
+            suns.append(sun)
+            radiance.reshape(-1, 3)[px] = sky
+        return EnvironmentMap(radiance), suns, notes
+    finally:
+        bpy.data.worlds.remove(view)
 
 
-def _sun_from_crop(world, axis: np.ndarray, fov: float, threshold: float) -> SunLight | None:
-    """A sun lamp for the spot around ``axis`` from a close-up render: its irradiance
-    Σ (L - sky)·Ω over the spot's pixels, its direction and spread as split_suns takes
-    them."""
+def _sun_from_crop(world, pano: EnvironmentMap, px: np.ndarray, axis, fov: float,
+                   threshold: float):
+    """(sun lamp, sky radiance around it) from a close-up of the spot with panorama
+    pixels ``px``, or None where the close-up shows nothing above the threshold."""
     n = CROP_PIXELS
-    img = render_world(world, size=(n, n), samples=CROP_SAMPLES, aim=(axis, fov))
+    img = _finite(render_world(world, size=(n, n), samples=CROP_SAMPLES, aim=(axis, fov)))
     half = math.tan(fov / 2)
     c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
     y, x = np.meshgrid(c * half, c * half, indexing="ij")  # rows bottom-up: y up
     q = 1.0 + x * x + y * y
-    omega = (2.0 * half / n) ** 2 / q**1.5  # a plane pixel's solid angle
+    omega = ((2.0 * half / n) ** 2 / q**1.5).reshape(-1)  # a plane pixel's solid angle
     local = np.stack([x, y, -np.ones_like(x)], axis=-1) / np.sqrt(q)[..., None]
-    frame = _look_frame(axis)  # camera axes as columns: world = frame @ local
-    dirs = local.reshape(-1, 3) @ frame.T
-    lum = luminance(img).reshape(-1)
-    spot = lum > threshold
-    if not spot.any():
-        return None
+    dirs = local.reshape(-1, 3) @ _look_frame(axis).T
     rad = img.reshape(-1, 3).astype(np.float64)
-    sky = np.median(rad[~spot], axis=0) if (~spot).any() else np.zeros(3)
-    delta = np.maximum(rad[spot] - sky, 0.0)
-    om = omega.reshape(-1)[spot]
-    irradiance = (delta * om[:, None]).sum(axis=0)
-    weight = luminance(delta) * om
-    direction = (dirs[spot] * weight[:, None]).sum(axis=0)
-    direction /= max(np.linalg.norm(direction), 1e-30)
-    theta = np.arccos(np.clip(dirs[spot] @ direction, -1.0, 1.0))
-    m2 = float((weight * theta**2).sum() / max(weight.sum(), 1e-300))
-    angle = 2.0 * math.sqrt(2.0 * m2 + (2.0 * half / n) ** 2 / 3)
-    return SunLight(direction=direction, irradiance=irradiance, angle=angle)
+    mine = np.isin(pano.pixel_index(dirs), px)  # where the panorama had this spot
+    bright = mine & (luminance(rad) > threshold)
+    if not bright.any():
+        return None
+    around = ~mine & (luminance(rad) <= threshold)
+    sky = np.median(rad[around], axis=0) if around.any() else np.zeros(3)
+    delta = np.maximum(rad[bright] - sky, 0.0)
+    sun = sun_of(dirs[bright], delta, omega[bright], 2.0 * half / n)
+    # the spot's area also held sky: it stays in the panorama (its pixels take `sky`)
+    # while the sun takes the rest; both from the close-up, counted once
+    if not (np.isfinite(sun.irradiance).all() and np.isfinite(sun.direction).all()):
+        return None
+    return sun, sky.astype(np.float32)
+
+
+def _finite(radiance: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(radiance), np.maximum(radiance, 0.0), 0.0).astype(np.float32)
+
+
+def _check_images(tree) -> None:
+    """An image node without pixels renders Cycles' magenta: not the artist's light."""
+    for node in _all_nodes(tree):
+        if node.bl_idname in ("ShaderNodeTexEnvironment", "ShaderNodeTexImage"):
+            img = node.image
+            if img is None or 0 in tuple(img.size):
+                name = f"'{img.name}'" if img is not None else "no image"
+                raise RuntimeError(f"'{node.name}' has {name} without pixels (missing file?)")
+
+
+def _all_nodes(tree, depth=0):
+    for node in tree.nodes:
+        yield node
+        sub = getattr(node, "node_tree", None)
+        if sub is not None and depth < 16:
+            yield from _all_nodes(sub, depth + 1)
+
+
+def _in_groups(tree, kind: str) -> bool:
+    """Whether a node of type ``kind`` sits inside a group node of ``tree``."""
+    return any(
+        getattr(n, "node_tree", None) is not None
+        and any(m.bl_idname == kind for m in _all_nodes(n.node_tree))
+        for n in tree.nodes
+    )
+
+
+def _as_diffuse_ray(tree) -> bool:
+    """Replace the links out of the tree's own Light Path nodes by a diffuse bounce's
+    values; True if there were any."""
+    found = False
+    for node in [n for n in tree.nodes if n.bl_idname == "ShaderNodeLightPath"]:
+        found = True
+        for out in node.outputs:
+            for link in list(out.links):
+                value = tree.nodes.new("ShaderNodeValue")
+                value.outputs[0].default_value = _DIFFUSE_RAY.get(out.name, 1e10)
+                tree.links.new(value.outputs[0], link.to_socket)
+    return found
 
 
 def _look_frame(axis: np.ndarray) -> np.ndarray:
@@ -163,9 +235,3 @@ def render_world(world, size: tuple[int, int] = PROBE_SIZE, samples: int = PROBE
         # in one call: scenes.remove() after a render crashed Blender 4.3 under `-c`
         bpy.data.batch_remove([cam, cam_data, scene])
         shutil.rmtree(tmpdir, ignore_errors=True)
-
-
-def has_light_path(world) -> bool:
-    """Whether the world's nodes ask which kind of ray is looking (camera vs diffuse)."""
-    tree = getattr(world, "node_tree", None)
-    return tree is not None and any(n.bl_idname == "ShaderNodeLightPath" for n in tree.nodes)

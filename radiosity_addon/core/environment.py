@@ -50,6 +50,10 @@ class EnvironmentMap:
 
     def lookup(self, dirs: np.ndarray) -> np.ndarray:
         """(N, 3) float32 radiance seen along world directions ``dirs`` (N, 3), unit."""
+        return np.take(self.radiance.reshape(-1, 3), self.pixel_index(dirs), axis=0)
+
+    def pixel_index(self, dirs: np.ndarray) -> np.ndarray:
+        """(N,) flat index (row · W + column) of the pixel each world direction hits."""
         h, w, _ = self.radiance.shape
         d = np.asarray(dirs, np.float32)
         if not self._identity:  # einsum, not `@`: no BLAS threads (see geometry.luminance)
@@ -58,7 +62,7 @@ class EnvironmentMap:
         v = 1.0 - np.arccos(np.clip(d[:, 2], -1.0, 1.0)) * np.float32(1.0 / np.pi)
         col = np.minimum((u * w).astype(np.int64), w - 1)
         row = np.minimum((v * h).astype(np.int64), h - 1)
-        return np.take(self.radiance.reshape(-1, 3), row * w + col, axis=0)
+        return row * w + col
 
     def directions(self) -> np.ndarray:
         """(H, W, 3) world direction of every pixel's centre."""
@@ -89,38 +93,24 @@ class EnvironmentMap:
         )
 
 
-def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
-    """Take the bright parts of ``env`` out as sun lights.
+def find_spots(env: EnvironmentMap) -> list[np.ndarray]:
+    """Flat pixel indices of each bright spot of ``env`` (see split_suns), brightest first.
 
     Candidates are pixels brighter than ``SUN_CONTRAST`` × the map's mean luminance (so
-    they cover at most 1/20 of the sphere). From the brightest one, a sun takes the
+    they cover at most 1/20 of the sphere). From the brightest one, a spot takes the
     candidates in order of their angle to it, up to ``SUN_RADIUS`` or to the first gap of
-    a few pixels (a second spot beside it is a sun of its own); a wider bright region (a
-    softbox, a bright haze) is covered by several suns, up to ``MAX_SUNS``.
-
-    A sun's pixels hand all their light to it and go black in the map, so the map and
-    the suns together hold the map's light exactly: the sun's irradiance is Σ L·Ω, its
-    direction the L·Ω-weighted mean, its angle that of a disc whose light spreads as the
-    spot's.
-    (Keeping the threshold's radiance in them left a 15° softbox's pixels at 44 % for
-    the gather, and 3 % speckle.) What stays is at most 20× the mean: smooth enough for
-    the cosine gather."""
-    lum = luminance(env.radiance)
-    threshold = SUN_CONTRAST * float(luminance(env.mean()))
-    suns: list[SunLight] = []
-    cand = np.flatnonzero(lum.reshape(-1) > threshold) if threshold > 0 else []
-    if not len(cand):
-        return env, suns
-    # only the candidates' directions and radiance: a 2k map holds millions of pixels
+    a few pixels (a second spot beside it is a spot of its own); a wider bright region (a
+    softbox, a bright haze) is covered by several spots, up to ``MAX_SUNS``."""
+    lum = luminance(env.radiance).reshape(-1)
+    threshold = spot_threshold(env)
+    cand = np.flatnonzero(lum > threshold) if threshold > 0 else np.zeros(0, np.int64)
     h, w, _ = env.radiance.shape
-    dirs = env.directions_of(cand // w, cand % w)
-    rad = env.radiance.reshape(-1, 3)[cand].astype(np.float64)
-    om = env.solid_angles()[cand // w]
-    clum = lum.reshape(-1)[cand].astype(np.float64)
+    dirs = env.directions_of(cand // w, cand % w)  # only the candidates': maps are big
+    clum = lum[cand].astype(np.float64)
     gap = SPOT_GAP_PIXELS * np.pi / h  # further apart than this: not one spot
     free = np.ones(len(cand), bool)
-    residual = env.radiance.copy()
-    while free.any() and len(suns) < MAX_SUNS:
+    spots = []
+    while free.any() and len(spots) < MAX_SUNS:
         peak = int(np.argmax(np.where(free, clum, -1.0)))
         idx = np.flatnonzero(free)
         ang = np.arccos(np.clip(dirs[idx] @ dirs[peak], -1.0, 1.0))
@@ -129,19 +119,49 @@ def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
         steps = np.flatnonzero((np.diff(ang[order]) > gap) | ~near[1:])
         spot = idx[order[: steps[0] + 1 if len(steps) else len(order)]]
         free[spot] = False
-        delta = rad[spot]  # the sun takes all of it: none left for the gather to find
-        residual.reshape(-1, 3)[cand[spot]] = 0.0
-        irradiance = (delta * om[spot][:, None]).sum(axis=0)  # RGB, at normal incidence
-        weight = clum[spot] * om[spot]
-        axis = (dirs[spot] * weight[:, None]).sum(axis=0)
-        axis /= max(np.linalg.norm(axis), 1e-30)
-        # the disc whose light spreads as far from the axis as the spot's does (a disc
-        # of radius a: mean θ² = a²/2), so a bright core in a faint glow casts the core's
-        # sharp shadow, not one as soft as the glow is wide
-        theta = np.arccos(np.clip(dirs[spot] @ axis, -1.0, 1.0))
-        m2 = float((weight * theta**2).sum() / max(weight.sum(), 1e-300))
-        angle = 2.0 * np.sqrt(2.0 * (m2 + (np.pi / h) ** 2 / 6))  # + a pixel's own spread
-        suns.append(SunLight(direction=axis, irradiance=irradiance, angle=float(angle)))
-    if not suns:
-        return env, suns
+        spots.append(cand[spot])
+    return spots
+
+
+def spot_threshold(env: EnvironmentMap) -> float:
+    """Luminance above which a pixel may belong to a sun."""
+    return SUN_CONTRAST * float(luminance(env.mean()))
+
+
+def sun_of(dirs: np.ndarray, radiance: np.ndarray, omega: np.ndarray, pixel: float) -> SunLight:
+    """The sun lamp holding the light Σ L·Ω of directions ``dirs`` (K, 3) with radiance
+    (K, 3) and solid angles (K,): its direction the L·Ω-weighted mean, its angle that of
+    the disc whose light spreads as far from that axis as theirs does (a disc of radius a
+    has mean θ² = a²/2; ``pixel``, the angular size of one, adds its own spread), so a
+    bright core in a faint glow casts the core's sharp shadow, not the glow's."""
+    rad = np.asarray(radiance, np.float64)
+    irradiance = (rad * omega[:, None]).sum(axis=0)  # RGB, at normal incidence
+    weight = luminance(rad) * omega
+    axis = (dirs * weight[:, None]).sum(axis=0)
+    axis /= max(np.linalg.norm(axis), 1e-30)
+    theta = np.arccos(np.clip(dirs @ axis, -1.0, 1.0))
+    m2 = float((weight * theta**2).sum() / max(weight.sum(), 1e-300))
+    angle = 2.0 * np.sqrt(2.0 * (m2 + pixel**2 / 6))
+    return SunLight(direction=axis, irradiance=irradiance, angle=float(angle))
+
+
+def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
+    """Take the bright parts of ``env`` (find_spots) out as sun lights.
+
+    A sun's pixels hand all their light to it and go black in the map, so the map and
+    the suns together hold the map's light exactly. (Keeping the threshold's radiance in
+    them left a 15° softbox's pixels at 44 % for the gather, and 3 % speckle.) What stays
+    is at most 20× the mean: smooth enough for the cosine gather."""
+    spots = find_spots(env)
+    if not spots:
+        return env, []
+    h, w, _ = env.radiance.shape
+    flat = env.radiance.reshape(-1, 3)
+    om = env.solid_angles()
+    residual = env.radiance.copy()
+    suns = []
+    for px in spots:
+        dirs = env.directions_of(px // w, px % w)
+        suns.append(sun_of(dirs, flat[px], om[px // w], np.pi / h))
+        residual.reshape(-1, 3)[px] = 0.0  # the sun takes all of it
     return EnvironmentMap(residual, env.rotation), suns
