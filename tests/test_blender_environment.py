@@ -4,16 +4,16 @@ bakes against closed forms and against Cycles."""
 from __future__ import annotations
 
 import math
-import subprocess
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
+from in_blender43 import run_in_blender43
 
 bpy = pytest.importorskip("bpy")
 
-from radiosity_addon.blender import extract, lights, scope  # noqa: E402
+from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
+
+from radiosity_addon.blender import lights  # noqa: E402
 from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
 from radiosity_addon.core.environment import EnvironmentMap  # noqa: E402
 from radiosity_addon.core.job import bake  # noqa: E402
@@ -77,54 +77,34 @@ def _world_with_image(pixels: np.ndarray, strength=1.0, rotation=None, vector_ty
 def _cube():
     bpy.ops.mesh.primitive_cube_add(size=1.0)
     cube = bpy.context.active_object
-    mat = bpy.data.materials.new("Diffuse")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    diff.inputs["Color"].default_value = (RHO, RHO, RHO, 1.0)
-    nt.links.new(diff.outputs[0], out.inputs["Surface"])
-    cube.data.materials.append(mat)
+    cube.data.materials.append(diffuse_material(RHO))
     return cube
 
 
 def _extract():
-    ctx = bpy.context
-    objs = scope.collect_objects(ctx, ctx.view_layer, "VISIBLE")
-    return extract.extract_scene(ctx.evaluated_depsgraph_get(), objs)
+    return extract_visible()
 
 
-def _per_face(obj, name) -> dict[str, np.ndarray]:
-    """Mean colour of attribute ``name`` (CORNER) over each cube face, by its normal."""
-    me = obj.data
-    buf = np.empty(len(me.loops) * 4, np.float32)
-    me.attributes[name].data.foreach_get("color", buf)
-    rgb = buf.reshape(-1, 4)[:, :3]
+def _per_face(obj, rgb) -> dict[str, np.ndarray]:
+    """Mean of per-corner colours ``rgb`` over each cube face, by its normal."""
     out = {}
-    for poly in me.polygons:
+    for poly in obj.data.polygons:
         key = next(k for k, n in FACES.items() if np.dot(poly.normal, n) > 0.99)
         out[key] = rgb[list(poly.loop_indices)].mean(axis=0)
     return out
 
 
 def _cycles(obj) -> dict[str, np.ndarray]:
-    me = obj.data
-    attr = me.color_attributes.new("cycles", "FLOAT_COLOR", "CORNER")
-    me.color_attributes.active_color = attr
-    for o in bpy.context.view_layer.objects:
-        o.select_set(o == obj)
-    bpy.context.view_layer.objects.active = obj
-    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
-    return _per_face(obj, "cycles")
+    return _per_face(obj, cycles_bake(obj, "CORNER"))
 
 
 def _ours(obj) -> dict[str, np.ndarray]:
     ex = _extract()
     res = bake(ex.scene, BakeSettings(seed=1, gather_rays=2048))
     write_corner_colors(ex, res.corner_radiance, name="RB")
-    return _per_face(obj, "RB")
+    buf = np.empty(len(obj.data.loops) * 4, np.float32)
+    obj.data.attributes["RB"].data.foreach_get("color", buf)
+    return _per_face(obj, buf.reshape(-1, 4)[:, :3])
 
 
 def test_extraction_keeps_the_image_pixels_times_strength():
@@ -288,66 +268,41 @@ def test_muted_nodes_are_read_as_cycles_reads_them():
     _faces_match_cycles(cube)
 
 
-_BLENDER43_SCRIPT = textwrap.dedent("""\
-    import math, sys, types
-    sys.path[:0] = [{repo!r}, {tests!r}]
-    import bpy
-    import numpy as np
-    def deco(*a, **k):  # any pytest.mark.X / pytest.mark.X(...): leave the function as is
-        return a[0] if len(a) == 1 and callable(a[0]) and not k else (lambda f: f)
-
-    class Mark:
-        def __getattr__(self, name):
-            return deco
-
-    stub = types.ModuleType("pytest")
-    stub.importorskip = lambda name: bpy
-    stub.mark = Mark()
-    sys.modules["pytest"] = stub
-    import test_blender_environment as T
-    T.test_extraction_keeps_the_image_pixels_times_strength()
-    for vector_type, turn in (("POINT", 1), ("TEXTURE", -1)):
-        T._world_with_image(T.octant_map(), rotation=(0, 0, math.radians(90)),
-                            vector_type=vector_type)
-        cube = T._cube()
-        env = T._extract().scene.environment
-        cycles = T._cycles(cube)
-        for key, n in T.FACES.items():
-            # Cycles 4.3 agrees with the closed form for the map turned the way we turn it
-            seen = np.round(env.rotation @ np.array(n, float))  # a quarter turn: axes
-            np.testing.assert_allclose(cycles[key], T.closed_form(seen), rtol=0.03,
-                                       err_msg=vector_type + key)
-        print("OK", vector_type, flush=True)
-    T.test_the_world_probe_renders_the_map_in_the_core_s_mapping()
-    # Blender 4.3's Nishita sky: rendered, its sun disc measured close up as one lamp
-    T._world_with_image(T.octant_map())
-    nt = bpy.context.scene.world.node_tree
-    sky = nt.nodes.new("ShaderNodeTexSky")
-    sky.sky_type = "NISHITA"
-    sky.sun_elevation = math.radians(35)
-    nt.links.new(sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
-    T._cube()
-    ex = T._extract()
-    suns = ex.scene.lights
-    assert ex.scene.environment is not None and len(suns) == 1, suns
-    assert abs(math.degrees(suns[0].angle) - math.degrees(sky.sun_size)) < 0.15, suns
-    assert abs(math.degrees(math.asin(suns[0].direction[2])) - 35) < 0.3, suns
-    print("ALL-ENVIRONMENT-OK")
-""")
+_IN_BLENDER43 = """\
+import test_blender_environment as T
+T.test_extraction_keeps_the_image_pixels_times_strength()
+for vector_type in ("POINT", "TEXTURE"):
+    T._world_with_image(T.octant_map(), rotation=(0, 0, math.radians(90)),
+                        vector_type=vector_type)
+    cube = T._cube()
+    env = T._extract().scene.environment
+    cycles = T._cycles(cube)
+    for key, n in T.FACES.items():
+        # Cycles 4.3 agrees with the closed form for the map turned the way we turn it
+        seen = np.round(env.rotation @ np.array(n, float))  # a quarter turn: axes
+        np.testing.assert_allclose(cycles[key], T.closed_form(seen), rtol=0.03,
+                                   err_msg=vector_type + key)
+    print("OK", vector_type, flush=True)
+T.test_the_world_probe_renders_the_map_in_the_core_s_mapping()
+# Blender 4.3's Nishita sky: rendered, its sun disc measured close up as one lamp
+T._world_with_image(T.octant_map())
+nt = bpy.context.scene.world.node_tree
+sky = nt.nodes.new("ShaderNodeTexSky")
+sky.sky_type = "NISHITA"
+sky.sun_elevation = math.radians(35)
+nt.links.new(sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
+T._cube()
+ex = T._extract()
+suns = ex.scene.lights
+assert ex.scene.environment is not None and len(suns) == 1, suns
+assert abs(math.degrees(suns[0].angle) - math.degrees(sky.sun_size)) < 0.15, suns
+assert abs(math.degrees(math.asin(suns[0].direction[2])) - 35) < 0.3, suns
+"""
 
 
 @pytest.mark.blender_binary
 def test_environment_extraction_matches_cycles_in_blender_43(blender43, tmp_path):
-    here = Path(__file__).resolve().parent
-    script = tmp_path / "env43.py"
-    script.write_text(_BLENDER43_SCRIPT.format(repo=str(here.parent), tests=str(here)))
-    proc = subprocess.run(
-        [str(blender43), "blender", "-b", "--factory-startup", "--python-exit-code", "1",
-         "--python", str(script)],
-        capture_output=True, text=True, timeout=600,
-    )
-    assert proc.returncode == 0 and "ALL-ENVIRONMENT-OK" in proc.stdout, (
-        proc.stdout[-3000:] + proc.stderr[-3000:])
+    run_in_blender43(blender43, tmp_path, _IN_BLENDER43)
 
 
 def _total_light(ex) -> np.ndarray:

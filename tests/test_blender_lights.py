@@ -9,16 +9,16 @@ factors in lights.py were off (π, 4, normalisation, direction, cone), this fail
 from __future__ import annotations
 
 import math
-import subprocess
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
+from in_blender43 import run_in_blender43
 
 bpy = pytest.importorskip("bpy")
 
-from radiosity_addon.blender import extract, lights, scope  # noqa: E402
+from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
+
+from radiosity_addon.blender import lights  # noqa: E402
 from radiosity_addon.core.scene import (  # noqa: E402
     AreaLight,
     PointLight,
@@ -48,16 +48,7 @@ def _scene(world_strength=0.0, world_color=(1.0, 1.0, 1.0)):
     sc.world = world
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0)
     plane = bpy.context.active_object
-    mat = bpy.data.materials.new("Diffuse")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    diff.inputs["Color"].default_value = (RHO, RHO, RHO, 1.0)
-    nt.links.new(diff.outputs[0], out.inputs["Surface"])
-    plane.data.materials.append(mat)
+    plane.data.materials.append(diffuse_material(RHO))
     return sc, plane
 
 
@@ -75,25 +66,15 @@ def _add_light(kind, location=(0, 0, 0), rotation=(0, 0, 0), scale=(1, 1, 1), **
 def _cycles_bake(plane):
     """Cycles' outgoing radiance at each plane vertex."""
     me = plane.data
-    attr = me.color_attributes.new("cycles", "FLOAT_COLOR", "POINT")
-    me.color_attributes.active_color = attr
-    for o in bpy.context.view_layer.objects:
-        o.select_set(o == plane)
-    bpy.context.view_layer.objects.active = plane
-    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
-    n = len(me.vertices)
-    buf = np.empty(n * 4, dtype=np.float32)
-    me.attributes["cycles"].data.foreach_get("color", buf)
-    co = np.empty(n * 3)
+    rgb = cycles_bake(plane, "POINT")
+    co = np.empty(len(me.vertices) * 3)
     me.vertices.foreach_get("co", co)
     co = co.reshape(-1, 3) @ np.array(plane.matrix_world)[:3, :3].T
-    return buf.reshape(-1, 4)[:, :3].astype(np.float64), co
+    return rgb.astype(np.float64), co
 
 
 def _extract(plane):
-    ctx = bpy.context
-    objs = scope.collect_objects(ctx, ctx.view_layer, "VISIBLE")
-    return extract.extract_scene(ctx.evaluated_depsgraph_get(), objs)
+    return extract_visible()
 
 
 def _smoothstep(x):
@@ -326,54 +307,30 @@ def test_point_soft_falloff_convention():
 
 # The same comparison inside the real Blender 4.3.2 (the oldest Blender the extension
 # supports): Cycles' light units must not have changed between versions.
-_BLENDER43_SCRIPT = textwrap.dedent("""
-    import math, sys, types
-    sys.path[:0] = [{repo!r}, {tests!r}]
-    import bpy
-    def deco(*a, **k):  # any pytest.mark.X / pytest.mark.X(...): leave the function as is
-        return a[0] if len(a) == 1 and callable(a[0]) and not k else (lambda f: f)
-
-    class Mark:
-        def __getattr__(self, name):
-            return deco
-
-    stub = types.ModuleType("pytest")
-    stub.importorskip = lambda name: bpy
-    stub.mark = Mark()
-    sys.modules["pytest"] = stub
-    import test_blender_lights as T
-    cases = [
-        ("POINT", dict(location=(0.3, 0.2, 1.5), energy=100.0, shadow_soft_size=0.0)),
-        ("POINT", dict(location=(-0.2, 0.1, 0.8), energy=60.0, shadow_soft_size=0.3,
-                       use_soft_falloff=False)),
-        ("SPOT", dict(location=(0.3, 0.1, 1.2), rotation=(0.3, 0, 0), energy=200.0,
-                      spot_size=math.radians(60), spot_blend=0.5, shadow_soft_size=0.0)),
-        ("SUN", dict(rotation=(0.5, 0.3, 0.0), energy=3.0, angle=0.2)),
-        ("AREA", dict(location=(0.2, 0.1, 1.0), rotation=(0.3, 0.2, 0.1), scale=(1.5, 1.2, 1),
-                      energy=50.0, shape="RECTANGLE", size=0.8, size_y=0.4)),
-        ("AREA", dict(location=(0.2, 0.1, 1.0), energy=50.0, shape="DISK", size=0.8)),
-    ]
-    for kind, props in cases:
-        _, plane = T._scene()
-        T._add_light(kind, **props)
-        T._check(plane)
-        print("OK", kind, flush=True)
-    print("ALL-LIGHTS-OK")
-""")
+_IN_BLENDER43 = """\
+import test_blender_lights as T
+cases = [
+    ("POINT", dict(location=(0.3, 0.2, 1.5), energy=100.0, shadow_soft_size=0.0)),
+    ("POINT", dict(location=(-0.2, 0.1, 0.8), energy=60.0, shadow_soft_size=0.3,
+                   use_soft_falloff=False)),
+    ("SPOT", dict(location=(0.3, 0.1, 1.2), rotation=(0.3, 0, 0), energy=200.0,
+                  spot_size=math.radians(60), spot_blend=0.5, shadow_soft_size=0.0)),
+    ("SUN", dict(rotation=(0.5, 0.3, 0.0), energy=3.0, angle=0.2)),
+    ("AREA", dict(location=(0.2, 0.1, 1.0), rotation=(0.3, 0.2, 0.1), scale=(1.5, 1.2, 1),
+                  energy=50.0, shape="RECTANGLE", size=0.8, size_y=0.4)),
+    ("AREA", dict(location=(0.2, 0.1, 1.0), energy=50.0, shape="DISK", size=0.8)),
+]
+for kind, props in cases:
+    _, plane = T._scene()
+    T._add_light(kind, **props)
+    T._check(plane)
+    print("OK", kind, flush=True)
+"""
 
 
 @pytest.mark.blender_binary
 def test_conversions_match_cycles_in_blender_43(blender43, tmp_path):
-    here = Path(__file__).resolve().parent
-    script = tmp_path / "lights43.py"
-    script.write_text(_BLENDER43_SCRIPT.format(repo=str(here.parent), tests=str(here)))
-    proc = subprocess.run(
-        [str(blender43), "blender", "-b", "--factory-startup", "--python-exit-code", "1",
-         "--python", str(script)],
-        capture_output=True, text=True, timeout=600,
-    )
-    assert proc.returncode == 0 and "ALL-LIGHTS-OK" in proc.stdout, (
-        proc.stdout[-3000:] + proc.stderr[-3000:])
+    run_in_blender43(blender43, tmp_path, _IN_BLENDER43)
 
 
 def test_full_bake_matches_cycles_with_interreflection():

@@ -1,0 +1,46 @@
+"""bpy helpers the Blender-layer tests share (import only where bpy is available)."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from radiosity_addon.blender import extract, scope
+
+
+def diffuse_material(rho, name: str = "Diffuse"):
+    """A material that is a Diffuse BSDF of reflectance ``rho`` (a float or RGB)."""
+    rgb = (rho, rho, rho) if np.isscalar(rho) else tuple(rho)
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 creates materials without nodes
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diff.inputs["Color"].default_value = (*rgb, 1.0)
+    nt.links.new(diff.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def extract_visible():
+    """The core input for every visible object of the current view layer."""
+    ctx = bpy.context
+    objs = scope.collect_objects(ctx, ctx.view_layer, "VISIBLE")
+    return extract.extract_scene(ctx.evaluated_depsgraph_get(), objs)
+
+
+def cycles_bake(obj, domain: str, name: str = "cycles") -> np.ndarray:
+    """Cycles' Combined bake of ``obj`` into a new float colour attribute on ``domain``
+    ('POINT' or 'CORNER'): its (N, 3) values."""
+    me = obj.data
+    attr = me.color_attributes.new(name, "FLOAT_COLOR", domain)
+    me.color_attributes.active_color = attr
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == obj)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+    n = len(me.vertices if domain == "POINT" else me.loops)
+    buf = np.empty(n * 4, dtype=np.float32)
+    me.attributes[name].data.foreach_get("color", buf)
+    return buf.reshape(-1, 4)[:, :3]
