@@ -191,8 +191,8 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     include_world: BoolProperty(
         name="World",
-        description="Light the scene with the world: its color, or its equirectangular "
-        "Environment Texture (a sun in it casts shadows)",
+        description="Light the scene with the world as Cycles does: its color, an HDRI, "
+        "a Sky Texture or any other world shader (a sun in it casts shadows)",
         default=True,
     )
 
