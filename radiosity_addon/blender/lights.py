@@ -38,7 +38,7 @@ from .materials import (
     image_linear_pixels,
     uses_nodes,
 )
-from .world_probe import PROBE_SIZE, world_environment
+from .world_probe import PROBE_SIZE, finite_radiance, world_environment
 
 ENVIRONMENT_MAX_PIXELS = 2048 * 1024  # 0.18° a pixel: finer than diffuse light resolves
 
@@ -277,8 +277,7 @@ def _clean(radiance: np.ndarray, world, warnings) -> np.ndarray:
     if not np.isfinite(radiance).all() or radiance.min() < 0:
         _warn(warnings, f"World '{world.name}': negative or non-finite environment pixels "
                         "set to 0")
-        radiance = np.where(np.isfinite(radiance), np.maximum(radiance, 0), 0)
-    return radiance.astype(np.float32)
+    return finite_radiance(radiance)
 
 
 def _environment_rotation(tex) -> np.ndarray:

@@ -61,7 +61,7 @@ def world_environment(world) -> tuple[EnvironmentMap, list[SunLight], list[str]]
         vis = getattr(view, "cycles_visibility", None)
         if vis is not None:
             vis.camera = True
-        pano = EnvironmentMap(_finite(render_world(view)))
+        pano = EnvironmentMap(finite_radiance(render_world(view)))
         suns = []
         radiance = pano.radiance.copy()
         h, w, _ = radiance.shape
@@ -93,7 +93,7 @@ def _sun_from_crop(world, pano: EnvironmentMap, px: np.ndarray, axis, fov: float
     """(sun lamp, sky radiance around it) from a close-up of the spot with panorama
     pixels ``px``, or None where the close-up shows nothing above the threshold."""
     n = CROP_PIXELS
-    img = _finite(render_world(world, size=(n, n), samples=CROP_SAMPLES, aim=(axis, fov)))
+    img = finite_radiance(render_world(world, size=(n, n), samples=CROP_SAMPLES, aim=(axis, fov)))
     half = math.tan(fov / 2)
     c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
     y, x = np.meshgrid(c * half, c * half, indexing="ij")  # rows bottom-up: y up
@@ -117,7 +117,8 @@ def _sun_from_crop(world, pano: EnvironmentMap, px: np.ndarray, axis, fov: float
     return sun, sky.astype(np.float32)
 
 
-def _finite(radiance: np.ndarray) -> np.ndarray:
+def finite_radiance(radiance: np.ndarray) -> np.ndarray:
+    """float32 radiance with non-finite and negative values set to 0."""
     return np.where(np.isfinite(radiance), np.maximum(radiance, 0.0), 0.0).astype(np.float32)
 
 

@@ -414,12 +414,13 @@ class Gatherer:
             mean += sum_rows(k // count, val, m)
         mean /= count
         np.maximum(mean, 0.0, out=mean)  # 1 - u - v can round a hair below 0
-        if self.sky.any():  # rays that escaped; not those below the surface, never cast
-            escaped = row == self.sky_row
-            mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
-        if self.environment is not None:
-            k = np.flatnonzero(row == self.sky_row)
-            mean += sum_rows(k // count, self.environment.lookup(d[k]), m) / count
+        if self.sky.any() or self.environment is not None:
+            escaped = row == self.sky_row  # not those below the surface: never cast
+            if self.sky.any():
+                mean += escaped.reshape(m, count).mean(axis=1)[:, None] * self.sky
+            if self.environment is not None:
+                k = np.flatnonzero(escaped)
+                mean += sum_rows(k // count, self.environment.lookup(d[k]), m) / count
         inv_t = np.reciprocal(np.maximum(dist, 1e-12)).reshape(m, count).mean(axis=1)
         return mean, emitted, inv_t.astype(float), row.reshape(m, count)
 
