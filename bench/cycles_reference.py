@@ -14,7 +14,8 @@ import numpy as np
 
 def _material(bpy, name, rho, emit):
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    if mat.node_tree is None:  # Blender < 5 creates materials without nodes
+        mat.use_nodes = True
     nt = mat.node_tree
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
@@ -93,7 +94,8 @@ def cycles_vertex_bake(scene_input, samples: int = 1024, seed: int = 0,
     sc.cycles.sample_clamp_direct = 0.0
     sc.cycles.sample_clamp_indirect = 0.0
     world = bpy.data.worlds.new("World")
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender < 5 creates worlds without nodes
+        world.use_nodes = True
     sky = np.asarray(scene_input.sky, float)
     bg = world.node_tree.nodes["Background"]
     bg.inputs["Color"].default_value = (*sky, 1.0)

@@ -12,13 +12,14 @@ import math
 
 import numpy as np
 import pytest
-from in_blender43 import run_in_blender43
+from in_real_blender import run_in_real_blender
 
 bpy = pytest.importorskip("bpy")
 
 from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
 
 from radiosity_addon.blender import lights  # noqa: E402
+from radiosity_addon.blender.materials import enable_nodes, nodes_always_on  # noqa: E402
 from radiosity_addon.core.scene import (  # noqa: E402
     AreaLight,
     PointLight,
@@ -172,8 +173,7 @@ def test_point_light_not_normalized_and_temperature():
 def test_point_light_node_strength_multiplies():
     _, plane = _scene()
     obj = _add_light("POINT", location=(0.0, 0.3, 1.0), energy=10.0, shadow_soft_size=0.0)
-    obj.data.use_nodes = True
-    em = obj.data.node_tree.nodes["Emission"]
+    em = enable_nodes(obj.data).nodes["Emission"]
     em.inputs["Strength"].default_value = 3.0
     em.inputs["Color"].default_value = (0.2, 1.0, 0.5, 1.0)
     light, _, _ = _check(plane)
@@ -305,9 +305,8 @@ def test_point_soft_falloff_convention():
     assert np.max(sphere / cycles[:, 0]) < 1 + 1.2 * light.radius**2 / np.min(r2)
 
 
-# The same comparison inside the real Blender 4.3.2 (the oldest Blender the extension
-# supports): Cycles' light units must not have changed between versions.
-_IN_BLENDER43 = """\
+# The same comparison inside the real Blenders (4.3.2 and 5.2.2): Cycles' light units must not have changed between versions.
+_IN_REAL_BLENDER = """\
 import test_blender_lights as T
 cases = [
     ("POINT", dict(location=(0.3, 0.2, 1.5), energy=100.0, shadow_soft_size=0.0)),
@@ -329,8 +328,8 @@ for kind, props in cases:
 
 
 @pytest.mark.blender_binary
-def test_conversions_match_cycles_in_blender_43(blender43, tmp_path):
-    run_in_blender43(blender43, tmp_path, _IN_BLENDER43)
+def test_conversions_match_cycles_in_real_blender(real_blender, tmp_path):
+    run_in_real_blender(real_blender, tmp_path, _IN_REAL_BLENDER)
 
 
 def test_full_bake_matches_cycles_with_interreflection():
@@ -372,14 +371,18 @@ def test_full_bake_matches_cycles_with_interreflection():
         assert np.percentile(np.abs(rel - 1.0), 90) < 0.06, obj.name
 
 
-def test_light_nodes_count_only_when_enabled():
+def test_light_nodes_count_as_cycles_renders_them():
+    """Up to Blender 5.0 a light's node tree counts only with Use Nodes on; from 5.1 it
+    always does (the flag is deprecated). ``_check`` holds the light against Cycles."""
     _, plane = _scene()
     obj = _add_light("POINT", location=(0.0, 0.3, 1.0), energy=10.0, shadow_soft_size=0.0)
-    obj.data.use_nodes = True
-    obj.data.node_tree.nodes["Emission"].inputs["Strength"].default_value = 3.0
-    obj.data.use_nodes = False  # Cycles then ignores the tree
+    enable_nodes(obj.data).nodes["Emission"].inputs["Strength"].default_value = 3.0
+    factor = 3.0
+    if not nodes_always_on(obj.data):
+        obj.data.use_nodes = False  # Cycles then ignores the tree
+        factor = 1.0
     light, _, _ = _check(plane)
-    np.testing.assert_allclose(light.intensity, 10.0 / (4 * math.pi), rtol=1e-6)
+    np.testing.assert_allclose(light.intensity, factor * 10.0 / (4 * math.pi), rtol=1e-6)
 
 
 LIGHT_SAMPLES = 256

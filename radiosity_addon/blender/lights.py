@@ -51,9 +51,9 @@ def _warn(warnings: list[str] | None, msg: str) -> None:
 def _node_factor(light, warnings) -> np.ndarray:
     """Colour × strength of an Emission node feeding the light output (Cycles multiplies)."""
     one = np.ones(3)
-    tree = getattr(light, "node_tree", None)
-    if tree is None or not getattr(light, "use_nodes", False):  # not deprecated for lights
+    if not uses_nodes(light):
         return one
+    tree = light.node_tree
     out = active_output(tree, "ShaderNodeOutputLight")
     if out is None:
         return one

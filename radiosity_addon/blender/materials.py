@@ -205,14 +205,26 @@ def _closure_of(socket, notes, depth):
     return _shader(out, notes, depth + 1)
 
 
-def uses_nodes(idblock) -> bool:
-    """Whether Cycles renders ``idblock`` (material/world/light) from its node tree.
-    Blender 5 always does (``use_nodes`` is deprecated there and only warns)."""
-    import bpy
+def nodes_always_on(idblock) -> bool:
+    """Whether ``idblock``'s type always renders from its node tree: ``use_nodes`` is
+    deprecated and reads True (materials and worlds from Blender 5.0, lights from 5.1).
+    Asked of RNA, so the flag itself is never read where it only warns."""
+    prop = type(idblock).bl_rna.properties.get("use_nodes")
+    return prop is None or bool(getattr(prop, "is_deprecated", False))
 
-    if bpy.app.version >= (5, 0, 0):
-        return idblock.node_tree is not None
-    return bool(getattr(idblock, "use_nodes", True)) and idblock.node_tree is not None
+
+def uses_nodes(idblock) -> bool:
+    """Whether Cycles renders ``idblock`` (material/world/light) from its node tree."""
+    if idblock.node_tree is None:
+        return False
+    return nodes_always_on(idblock) or bool(idblock.use_nodes)
+
+
+def enable_nodes(idblock):
+    """Give ``idblock`` a node tree that Cycles renders; returns the tree."""
+    if not nodes_always_on(idblock) or idblock.node_tree is None:
+        idblock.use_nodes = True
+    return idblock.node_tree
 
 
 def active_output(node_tree, idname: str = "ShaderNodeOutputMaterial"):

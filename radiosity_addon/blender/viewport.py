@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import bpy
 
+from .materials import enable_nodes
+
 PREVIEW_MATERIAL_PREFIX = "RadiosityBake Preview"
 
 
@@ -112,39 +114,34 @@ def set_active_color(mesh, name: str, *, render: bool = True) -> bool:
 
 @dataclass
 class MeshAttributeState:
-    """Which attributes a mesh has and which are active, to compare or restore."""
+    """Which attributes a mesh has and which are active, to compare or restore.
+
+    The active and default (render) colours are kept as the names Blender stores: from
+    5.1 on a name stays set after its attribute is removed (and may be ``''``), so
+    restoring means writing back the same strings, not looking attributes up."""
 
     names: tuple
     active_name: str | None
-    active_color_name: str | None
-    render_color_name: str | None
+    active_color_name: str
+    default_color_name: str
 
     @classmethod
     def take(cls, mesh) -> MeshAttributeState:
         attrs = mesh.attributes
         colors = mesh.color_attributes
         active = attrs.active
-        render = None
-        idx = colors.render_color_index
-        if 0 <= idx < len(colors):
-            render = colors[idx].name
         return cls(
             names=tuple(a.name for a in attrs),
             active_name=active.name if active is not None else None,
-            active_color_name=colors.active_color_name or None,
-            render_color_name=render,
+            active_color_name=colors.active_color_name,
+            default_color_name=colors.default_color_name,
         )
 
     def restore(self, mesh) -> None:
         attrs = mesh.attributes
         colors = mesh.color_attributes
-        if self.active_color_name and colors.get(self.active_color_name) is not None:
-            colors.active_color = colors[self.active_color_name]
-        if self.render_color_name is not None:
-            for i, a in enumerate(colors):
-                if a.name == self.render_color_name:
-                    colors.render_color_index = i
-                    break
+        colors.active_color_name = self.active_color_name
+        colors.default_color_name = self.default_color_name
         if self.active_name is not None and attrs.get(self.active_name) is not None:
             attrs.active = attrs[self.active_name]
 
@@ -157,9 +154,7 @@ def ensure_preview_material(attribute_name: str):
     if mat is not None and mat.library is None:
         return mat
     mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):  # always node-based from 5.0 on (deprecated flag)
-        mat.use_nodes = True
-    nt = mat.node_tree
+    nt = enable_nodes(mat)
     nt.nodes.clear()
     attr = nt.nodes.new("ShaderNodeVertexColor")
     attr.layer_name = attribute_name
