@@ -61,9 +61,10 @@ def test_installed_extension_bakes_the_cornell_box(installed):
     # the same solution as the core run directly on the same extraction
     extract = importlib.import_module(installed.__name__ + ".blender.extract")
     job = importlib.import_module(installed.__name__ + ".core.job")
+    properties = importlib.import_module(installed.__name__ + ".blender.properties")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     ex = extract.extract_scene(depsgraph, meshes)
-    res = job.bake(ex.scene, props.to_core_settings())
+    res = job.bake(ex.scene, properties.core_settings(props))
     for t in ex.targets:
         got = values[t.object_name][t.loops.ravel()]
         want = res.corner_radiance[t.triangles()].reshape(-1, 3)

@@ -13,6 +13,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import radiosity_addon  # noqa: E402
+from radiosity_addon.blender.properties import core_settings, set_core_settings  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
 
 ATTR = "RadiosityBake"
@@ -188,17 +189,17 @@ def test_every_core_setting_has_a_property(addon):
     props = scene.radiosity
     for f in dataclasses.fields(BakeSettings):
         assert hasattr(props, f.name), f"scene.radiosity lacks {f.name}"
-    assert props.to_core_settings() == BakeSettings()  # same defaults as the core
+    assert core_settings(props) == BakeSettings()  # same defaults as the core
 
     props.hemicube_resolution = 32
     props.convergence = 0.01
     props.smoothing_passes = 2
     props.crease_angle = math.radians(40)
-    s = props.to_core_settings()
+    s = core_settings(props)
     assert (s.hemicube_resolution, s.convergence, s.smoothing_passes) == (32, 0.01, 2)
     assert s.crease_angle == pytest.approx(math.radians(40), rel=1e-6)
-    props.from_core_settings(BakeSettings())
-    assert props.to_core_settings() == BakeSettings()
+    set_core_settings(props, BakeSettings())
+    assert core_settings(props) == BakeSettings()
     bpy.data.scenes.remove(scene)
 
 
@@ -465,7 +466,7 @@ def test_exposure_is_in_stops(addon):
     np.testing.assert_allclose(floor_colors(floor)[:, :3], 2.0 * base, rtol=1e-4, atol=1e-6)
 
 
-# --- the real interactive operator in Blender 4.3.2 (Xvfb) -------------------------------
+# --- the real interactive operator in a real Blender (Xvfb) ------------------------------
 
 MODAL_SCRIPT = r'''
 import json, math, os, sys, time
@@ -487,7 +488,8 @@ floor_name = floor.name
 bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
 lamp = bpy.context.object
 mat = bpy.data.materials.new("Light")
-mat.use_nodes = True
+if mat.node_tree is None:
+    mat.use_nodes = True
 nt = mat.node_tree
 nt.nodes.clear()
 em = nt.nodes.new("ShaderNodeEmission")
@@ -570,7 +572,7 @@ bpy.app.timers.register(start, first_interval=1.0)
 
 @pytest.mark.blender_binary
 @pytest.mark.parametrize("scenario", ["finish", "cancel"])
-def test_modal_bake_in_real_blender(blender43, tmp_path, scenario):
+def test_modal_bake_in_real_blender(real_blender, tmp_path, scenario):
     import json
     import os
     import subprocess
@@ -581,7 +583,7 @@ def test_modal_bake_in_real_blender(blender43, tmp_path, scenario):
     repo = str(__import__("pathlib").Path(__file__).resolve().parent.parent)
     env = dict(os.environ, TMPDIR=str(tmp_path))
     proc = subprocess.run(
-        [str(blender43), "--xvfb", "blender", "--factory-startup", "--enable-event-simulate",
+        [str(real_blender), "--xvfb", "blender", "--factory-startup", "--enable-event-simulate",
          "--python", str(script), "--", repo, str(out), scenario],
         capture_output=True, text=True, timeout=300, env=env,
     )

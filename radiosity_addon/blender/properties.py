@@ -1,7 +1,7 @@
 """Scene and object settings of Radiosity Bake (``scene.radiosity``, ``obj.radiosity``).
 
 Every field of :class:`core.settings.BakeSettings` has a property of the same name here, so
-``to_core_settings()`` is a plain copy; ``tests/test_operators.py`` checks that none is missing.
+``core_settings()`` is a plain copy; ``tests/test_operators.py`` checks that none is missing.
 """
 
 from __future__ import annotations
@@ -227,23 +227,28 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         default=True,
     )
 
-    def to_core_settings(self) -> BakeSettings:
-        """The core's settings, copied field by field."""
-        values = {}
-        for f in dataclasses.fields(BakeSettings):
-            if hasattr(self, f.name):
-                value = getattr(self, f.name)
-                if isinstance(value, float):  # stored as float32: 0.15 -> 0.15000000596
-                    value = float(f"{value:.7g}")
-                values[f.name] = type(getattr(_D, f.name))(value)
-        return BakeSettings(**values)
 
-    def from_core_settings(self, settings: BakeSettings) -> None:
-        for f in dataclasses.fields(BakeSettings):
-            if hasattr(self, f.name):
-                setattr(self, f.name, getattr(settings, f.name))
+def core_settings(props: RadiosityBakeSettings) -> BakeSettings:
+    """The core's settings from the scene's panel, copied field by field."""
+    values = {}
+    for f in dataclasses.fields(BakeSettings):
+        if hasattr(props, f.name):
+            value = getattr(props, f.name)
+            if isinstance(value, float):  # stored as float32: 0.15 -> 0.15000000596
+                value = float(f"{value:.7g}")
+            values[f.name] = type(getattr(_D, f.name))(value)
+    return BakeSettings(**values)
 
 
+def set_core_settings(props: RadiosityBakeSettings, settings: BakeSettings) -> None:
+    """Write the core's ``settings`` into the scene's panel."""
+    for f in dataclasses.fields(BakeSettings):
+        if hasattr(props, f.name):
+            setattr(props, f.name, getattr(settings, f.name))
+
+
+# The property groups hold no functions: with a callable in a PropertyGroup class, the
+# bpy 4.2 module crashes at interpreter exit (after a bake has already been saved).
 class RadiosityObjectSettings(bpy.types.PropertyGroup):
     """How one object takes part in the bake (read by ``extract.object_flag``)."""
 

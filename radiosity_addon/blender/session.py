@@ -26,7 +26,7 @@ import bpy
 
 from ..core.errors import BakeCancelled, BakeInputError
 from ..core.settings import BakeSettings
-from . import viewport
+from . import properties, viewport
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
@@ -282,7 +282,7 @@ class BakeSession:
         self.view_layer = view_layer or bpy.context.view_layer
         props = getattr(scene, "radiosity", None)
         if settings is None:
-            settings = props.to_core_settings() if props is not None else BakeSettings()
+            settings = properties.core_settings(props) if props is not None else BakeSettings()
         if options is None:
             options = BakeOptions.from_props(props) if props is not None else BakeOptions()
         self.settings = settings
