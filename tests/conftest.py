@@ -1,8 +1,11 @@
-"""Shared fixtures. Importable without bpy.
+"""Shared fixtures and markers. Importable without bpy.
 
-- ``blender43``: path to scripts/blender43, the wrapper that runs a command in the
-  Debian trixie chroot holding the real Blender 4.3.2 (Python 3.13).
+- ``real_blender``: the wrapper that runs a command in the Debian chroot holding a real
+  Blender: ``scripts/blender43`` (trixie, Blender 4.3.2, Python 3.13, the default) or, with
+  ``RADIOSITY_REAL_BLENDER=sid``, ``scripts/blender52`` (Blender 5.2.2, Python 3.14).
 - ``extension_zip``: the extension zip, built once per session by scripts/build_extension.sh.
+- Every test of a module that imports ``bpy`` is marked ``bpy``: the Blender layer, run
+  on each Blender of the version matrix (``scripts/test_matrix.sh``).
 
 Missing prerequisites skip; with RADIOSITY_STRICT=1 (set by .ci/run) they fail instead.
 """
@@ -16,9 +19,18 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-BLENDER43 = REPO / "scripts" / "blender43"
 BUILD_EXTENSION = REPO / "scripts" / "build_extension.sh"
-NOT_PROVISIONED = "real Blender 4.3.2 not provisioned: run scripts/provision_blender.sh"
+REAL_BLENDERS = {  # release -> (wrapper, version)
+    "trixie": (REPO / "scripts" / "blender43", "4.3.2"),
+    "sid": (REPO / "scripts" / "blender52", "5.2.2"),
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        module = getattr(item, "module", None)
+        if module is not None and getattr(module, "bpy", None) is not None:
+            item.add_marker(pytest.mark.bpy)
 
 
 def _skip_or_fail(reason: str) -> None:
@@ -27,19 +39,24 @@ def _skip_or_fail(reason: str) -> None:
     pytest.skip(reason)
 
 
-def _blender_root() -> Path:
-    return Path(os.environ.get("RADIOSITY_BLENDER_ROOT", "/var/cache/radiosity-bake/trixie"))
+def real_blender_release() -> str:
+    return os.environ.get("RADIOSITY_REAL_BLENDER", "trixie")
 
 
 @pytest.fixture(scope="session")
-def blender43() -> Path:
-    """Path to scripts/blender43; e.g. ``[blender43, "blender", "-b", ...]``."""
-    root = _blender_root()
+def real_blender() -> Path:
+    """The wrapper of the selected real Blender; e.g. ``[real_blender, "blender", "-b", ...]``."""
+    release = real_blender_release()
+    if release not in REAL_BLENDERS:
+        pytest.fail(f"RADIOSITY_REAL_BLENDER={release!r}: expected one of {sorted(REAL_BLENDERS)}")
+    wrapper, version = REAL_BLENDERS[release]
+    root = Path("/var/cache/radiosity-bake") / release
     if not (root / "usr/bin/blender").exists() or not (root / ".radiosity-provisioned").exists():
-        _skip_or_fail(NOT_PROVISIONED)
+        _skip_or_fail(f"real Blender {version} not provisioned: "
+                      f"run scripts/provision_blender.sh --release {release}")
     if os.geteuid() != 0:
-        _skip_or_fail("scripts/blender43 needs root (chroot, mount namespace)")
-    return BLENDER43
+        _skip_or_fail(f"{wrapper.name} needs root (chroot, mount namespace)")
+    return wrapper
 
 
 @pytest.fixture(scope="session")

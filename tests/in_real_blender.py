@@ -1,5 +1,5 @@
-"""Run a piece of a test module inside the real Blender 4.3.2 (the oldest Blender the
-extension supports), where pytest is not installed: the module is imported under a stub
+"""Run a piece of a test module inside a real Blender (4.3.2 or 5.2.2, see conftest's
+``real_blender``), where pytest is not installed: the module is imported under a stub
 ``pytest`` whose marks leave functions as they are and whose importorskip returns bpy."""
 
 from __future__ import annotations
@@ -26,18 +26,18 @@ stub.mark = Mark()
 sys.modules["pytest"] = stub
 """
 
-DONE = "IN-BLENDER-43-DONE"
+DONE = "IN-REAL-BLENDER-DONE"
 
 
-def run_in_blender43(blender43: Path, tmp_path: Path, body: str, timeout: int = 600) -> str:
-    """Run ``body`` (Python, dedented) after the preamble in Blender 4.3.2; assert it
+def run_in_real_blender(real_blender: Path, tmp_path: Path, body: str, timeout: int = 600) -> str:
+    """Run ``body`` (Python, dedented) after the preamble in the real Blender; assert it
     finished without an error and return its stdout."""
     here = Path(__file__).resolve().parent
-    script = tmp_path / "in_blender43.py"
+    script = tmp_path / "in_real_blender.py"
     script.write_text(_PREAMBLE.format(repo=str(here.parent), tests=str(here))
                       + textwrap.dedent(body) + f"\nprint({DONE!r})\n")
     proc = subprocess.run(
-        [str(blender43), "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+        [str(real_blender), "blender", "-b", "--factory-startup", "--python-exit-code", "1",
          "--python", str(script)],
         capture_output=True, text=True, timeout=timeout,
     )

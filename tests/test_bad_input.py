@@ -33,6 +33,7 @@ from test_operators import (  # noqa: E402  (shared scene helpers)
 )
 
 import radiosity_addon  # noqa: E402
+from radiosity_addon.blender.materials import enable_nodes  # noqa: E402
 from radiosity_addon.core.errors import BakeInputError  # noqa: E402
 from radiosity_addon.core.job import BakeJob  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
@@ -83,6 +84,11 @@ def vertex_co(mesh):
     return co
 
 
+# Up to Blender 4.5 reading a registered PointerProperty (obj.radiosity) stores its group
+# among the custom properties; that is the add-on's own settings, not the user's data.
+REGISTERED = ("radiosity",)
+
+
 def scene_state():
     """Everything a failed or cancelled bake must leave as it was."""
     vl = bpy.context.view_layer
@@ -97,7 +103,7 @@ def scene_state():
             "type": o.type, "data": o.data.name if o.data else None, "mode": o.mode,
             "hide_viewport": o.hide_viewport, "hide_render": o.hide_render, "hide": hidden,
             "props": {k: (list(v) if hasattr(v, "__len__") and not isinstance(v, str) else v)
-                      for k, v in o.items()},
+                      for k, v in o.items() if k not in REGISTERED},
             "matrix": repr([list(r) for r in o.matrix_world]),  # NaN == NaN as text
             "materials": [s.material.name if s.material else None for s in o.material_slots],
         }
@@ -428,7 +434,7 @@ def test_coincident_faces_do_not_shadow_each_other(flipped):
 
 def _principled(name, color=None):
     mat = bpy.data.materials.new(name)
-    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf = next(n for n in enable_nodes(mat).nodes if n.type == "BSDF_PRINCIPLED")
     if color is not None:
         bsdf.inputs["Base Color"].default_value = (*color, 1.0)
     return mat, bsdf
@@ -448,7 +454,7 @@ def test_material_edge_cases(capfd):
     nomat = plane("NoMat", (-1.5, -1.5, 0.01))
     empty = plane("EmptySlots", (-1.5, 1.5, 0.01), None, None)
     group_mat = bpy.data.materials.new("GroupMat")
-    nt = group_mat.node_tree
+    nt = enable_nodes(group_mat)
     ng = bpy.data.node_groups.new("Group Of Nodes", "ShaderNodeTree")
     ng.interface.new_socket("Shader", in_out="OUTPUT", socket_type="NodeSocketShader")
     diffuse = ng.nodes.new("ShaderNodeBsdfDiffuse")
@@ -876,6 +882,8 @@ bpy.ops.mesh.primitive_grid_add(x_subdivisions=4, y_subdivisions=4, size=4)
 bpy.context.object.name = "Floor"
 bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
 mat = bpy.data.materials.new("Light")
+if mat.node_tree is None:  # Blender < 5 creates materials without nodes
+    mat.use_nodes = True
 nt = mat.node_tree
 nt.nodes.clear()
 em = nt.nodes.new("ShaderNodeEmission")

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from in_blender43 import run_in_blender43
+from in_real_blender import run_in_real_blender
 
 bpy = pytest.importorskip("bpy")
 
@@ -268,7 +268,7 @@ def test_muted_nodes_are_read_as_cycles_reads_them():
     _faces_match_cycles(cube)
 
 
-_IN_BLENDER43 = """\
+_IN_REAL_BLENDER = """\
 import test_blender_environment as T
 T.test_extraction_keeps_the_image_pixels_times_strength()
 for vector_type in ("POINT", "TEXTURE"):
@@ -278,13 +278,13 @@ for vector_type in ("POINT", "TEXTURE"):
     env = T._extract().scene.environment
     cycles = T._cycles(cube)
     for key, n in T.FACES.items():
-        # Cycles 4.3 agrees with the closed form for the map turned the way we turn it
+        # Cycles agrees with the closed form for the map turned the way we turn it
         seen = np.round(env.rotation @ np.array(n, float))  # a quarter turn: axes
         np.testing.assert_allclose(cycles[key], T.closed_form(seen), rtol=0.03,
                                    err_msg=vector_type + key)
     print("OK", vector_type, flush=True)
 T.test_the_world_probe_renders_the_map_in_the_core_s_mapping()
-# Blender 4.3's Nishita sky: rendered, its sun disc measured close up as one lamp
+# The real Blender's Nishita sky: rendered, its sun disc measured close up as one lamp
 T._world_with_image(T.octant_map())
 nt = bpy.context.scene.world.node_tree
 sky = nt.nodes.new("ShaderNodeTexSky")
@@ -301,8 +301,8 @@ assert abs(math.degrees(math.asin(suns[0].direction[2])) - 35) < 0.3, suns
 
 
 @pytest.mark.blender_binary
-def test_environment_extraction_matches_cycles_in_blender_43(blender43, tmp_path):
-    run_in_blender43(blender43, tmp_path, _IN_BLENDER43)
+def test_environment_extraction_matches_cycles_in_real_blender(real_blender, tmp_path):
+    run_in_real_blender(real_blender, tmp_path, _IN_REAL_BLENDER)
 
 
 def _total_light(ex) -> np.ndarray:

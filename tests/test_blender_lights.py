@@ -19,7 +19,11 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
 
 from radiosity_addon.blender import lights  # noqa: E402
-from radiosity_addon.blender.materials import enable_nodes, nodes_always_on  # noqa: E402
+from radiosity_addon.blender.materials import (  # noqa: E402
+    enable_nodes,
+    nodes_always_on,
+    uses_nodes,
+)
 from radiosity_addon.core.scene import (  # noqa: E402
     AreaLight,
     PointLight,
@@ -53,9 +57,17 @@ def _scene(world_strength=0.0, world_color=(1.0, 1.0, 1.0)):
     return sc, plane
 
 
+# Light settings that Blender 4.2 lacks (new in 4.3), with the value 4.2 behaves as.
+_NEW_IN_43 = {"normalize": True, "exposure": 0.0}
+
+
 def _add_light(kind, location=(0, 0, 0), rotation=(0, 0, 0), scale=(1, 1, 1), **props):
     data = bpy.data.lights.new("L", kind)
     for k, v in props.items():
+        if k in _NEW_IN_43 and not hasattr(data, k):
+            if v == _NEW_IN_43[k]:
+                continue
+            pytest.skip(f"Light.{k} is new in Blender 4.3")
         setattr(data, k, v)
     obj = bpy.data.objects.new("L", data)
     bpy.context.scene.collection.objects.link(obj)
@@ -266,7 +278,9 @@ def test_world_without_nodes_and_none():
     assert np.all(lights.world_light(None)[0] == 0)
     world = bpy.data.worlds.new("W")
     world.color = (0.1, 0.2, 0.3)
-    world.node_tree.nodes.clear()  # no output: Cycles renders black
+    if not uses_nodes(world):  # Blender < 5: a new world has no nodes and shows its colour
+        np.testing.assert_allclose(lights.world_light(world)[0], (0.1, 0.2, 0.3), rtol=1e-6)
+    enable_nodes(world).nodes.clear()  # no output: Cycles renders black
     assert np.all(lights.world_light(world)[0] == 0)
 
 
@@ -305,7 +319,8 @@ def test_point_soft_falloff_convention():
     assert np.max(sphere / cycles[:, 0]) < 1 + 1.2 * light.radius**2 / np.min(r2)
 
 
-# The same comparison inside the real Blenders (4.3.2 and 5.2.2): Cycles' light units must not have changed between versions.
+# The same comparison inside the real Blenders (4.3.2 and 5.2.2): Cycles' light units
+# must not have changed between versions.
 _IN_REAL_BLENDER = """\
 import test_blender_lights as T
 cases = [

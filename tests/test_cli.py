@@ -307,18 +307,18 @@ def test_open_file_mode_like_blender_b_file_c(blends, tmp_path):
     assert "--output" in proc.stderr
 
 
-# --- the installed extension in the real Blender 4.3.2 ----------------------------------
+# --- the installed extension in a real Blender (4.3.2, 5.2.2) ----------------------------
 
 
 @pytest.mark.blender_binary
-def test_blender_c_radiosity_bake_with_installed_extension(blender43, extension_zip, tmp_path):
+def test_blender_c_radiosity_bake_with_installed_extension(real_blender, extension_zip, tmp_path):
     """``blender -c radiosity_bake IN -o OUT`` and ``blender -b IN -c radiosity_bake -o OUT``
-    with the extension installed from its zip (files saved by Blender 4.3.2)."""
+    with the extension installed from its zip (files saved by that Blender)."""
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"), TMPDIR=str(tmp_path))
     (tmp_path / "user").mkdir()
 
     def blender(*args):
-        return subprocess.run([str(blender43), "blender", *map(str, args)], capture_output=True,
+        return subprocess.run([str(real_blender), "blender", *map(str, args)], capture_output=True,
                               text=True, timeout=TIMEOUT, env=env, cwd=tmp_path)
 
     proc = blender("-b", "--factory-startup", "-c", "extension", "install-file", "-r",
@@ -337,7 +337,7 @@ def test_blender_c_radiosity_bake_with_installed_extension(blender43, extension_
     assert digest(src) == before
 
     # a world Cycles renders for the bake (a Sky Texture): under `-c` a scene removed after
-    # a render once took Blender 4.3 down; and nothing of the probe stays in the file
+    # a render once took Blender 4.3.2 down; and nothing of the probe stays in the file
     sky = tmp_path / "sky.blend"
     script = tmp_path / "mksky.py"
     script.write_text(textwrap.dedent(f"""\
