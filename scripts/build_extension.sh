@@ -35,7 +35,7 @@ fi
 
 "$ROOT/scripts/setup.sh"
 PY="$ROOT/.venv/bin/python"
-BLENDER_EXT="$(ls "$ROOT"/.venv/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py 2>/dev/null | head -n1)"
+BLENDER_EXT="$(ls "$ROOT"/.venv/lib/python3.*/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py 2>/dev/null | head -n1)"
 [[ -n $BLENDER_EXT ]] || { log "blender_ext.py not found in the bpy wheel (.venv)"; exit 1; }
 
 "$PY" "$ROOT/scripts/fetch_wheels.py" --check 2>/dev/null || "$PY" "$ROOT/scripts/fetch_wheels.py"

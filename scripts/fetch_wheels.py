@@ -11,10 +11,11 @@ manylinux_2_27/2_28_x86_64 and win_amd64. Each wheel bundles its own Embree 4 an
 shared libraries (embreex.libs/ or embreex/.dylibs/), so nothing else native is needed;
 its only Python dependency, numpy, ships with Blender.
 
-We take cp311 (official Blender 4.2 - 5.x builds use Python 3.11) and cp313 (Debian
-trixie's Blender 4.3.2 runs on the system Python 3.13). Files and sha256 are pinned
-(the hashes are the ones PyPI publishes); a wheel already present with the right hash
-is not downloaded again.
+We take every Python a supported Blender runs: cp311 (official Blender 4.2 - 5.0 builds),
+cp313 (official 5.1 and newer; Debian trixie's Blender 4.3.2 on its system Python) and
+cp314 (distribution builds on Python 3.14, such as Debian sid's Blender 5.2.2). Files
+and sha256 are pinned (the hashes are the ones PyPI publishes); a wheel already present
+with the right hash is not downloaded again.
 """
 
 from __future__ import annotations
@@ -78,6 +79,30 @@ WHEELS: list[tuple[str, str, str, str]] = [
         "win_amd64",
         "embreex-4.4.0.post1-cp313-cp313-win_amd64.whl",
         "506009885b72923661f2b5cd3decd593b9340e3ef06ddb70763303fc5982253e",
+    ),
+    (
+        "3.14",
+        "manylinux_2_28_x86_64",
+        "embreex-4.4.0.post1-cp314-cp314-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
+        "cb799b02e9b140b6e64a6e5a4caf476494ea12c67828d92709effcec990fc47f",
+    ),
+    (
+        "3.14",
+        "macosx_13_0_arm64",
+        "embreex-4.4.0.post1-cp314-cp314-macosx_13_0_arm64.whl",
+        "d1d9193b99fb4b704b5982970dd79cd68a12603ac6d72d6ea59c701bd705b8e3",
+    ),
+    (
+        "3.14",
+        "macosx_13_0_x86_64",
+        "embreex-4.4.0.post1-cp314-cp314-macosx_13_0_x86_64.whl",
+        "78408e6bebf154294acee729bd1e0ea0d8d843f37f190f8c4ed058347d9eff3a",
+    ),
+    (
+        "3.14",
+        "win_amd64",
+        "embreex-4.4.0.post1-cp314-cp314-win_amd64.whl",
+        "9b8d24212eff720f4308d3861621d8cdfbf5d7259fa2412269d35f30d989f50c",
     ),
 ]
 

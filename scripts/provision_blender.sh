@@ -1,15 +1,29 @@
 #!/usr/bin/env bash
-# Provision a real Blender 4.3.2 (Debian trixie) in a chroot, for tests that run the
-# real program. Idempotent: does nothing if DIR/usr/bin/blender exists and runs.
+# Provision a real Blender from Debian in a chroot, for tests that run the real program.
+# Idempotent: does nothing if DIR/usr/bin/blender exists and runs the expected version.
 #
-#   scripts/provision_blender.sh [DIR]
-#   DIR defaults to ${RADIOSITY_BLENDER_ROOT:-/var/cache/radiosity-bake/trixie}
+#   scripts/provision_blender.sh [--release trixie|sid] [DIR]
+#
+#   trixie: Blender 4.3.2 on Python 3.13 (the default)
+#   sid:    Blender 5.2.2 LTS on Python 3.14 (sid's Release file is past its Valid-Until
+#           date on some mirrors' snapshots, so apt is told not to check it)
+#   DIR defaults to /var/cache/radiosity-bake/RELEASE
 #
 # Needs root (debootstrap, chroot, mount). Takes a few minutes and ~1-2 GB the first time.
 set -euo pipefail
 
-DIR="${1:-${RADIOSITY_BLENDER_ROOT:-/var/cache/radiosity-bake/trixie}}"
+RELEASE=trixie
+if [[ "${1:-}" == "--release" ]]; then
+    RELEASE="${2:?--release needs trixie or sid}"; shift 2
+fi
+case $RELEASE in
+    trixie) WANT_VERSION='4\.3' ;;
+    sid) WANT_VERSION='5\.2' ;;
+    *) printf '[provision_blender] unknown release %s (trixie or sid)\n' "$RELEASE" >&2; exit 2 ;;
+esac
+DIR="${1:-/var/cache/radiosity-bake/$RELEASE}"
 MIRROR="${RADIOSITY_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
+APT_OPTS="-o Acquire::Check-Valid-Until=false"
 PACKAGES=(blender python3-numpy xvfb libgl1-mesa-dri xauth imagemagick)
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
@@ -25,14 +39,14 @@ exec 9>"$DIR.lock"
 flock 9
 
 # Runs a command in the chroot with /proc, /sys, /dev mounted in a private mount
-# namespace (nothing stays mounted on the host). See scripts/blender43.
-in_chroot() { "$HERE/blender43" --root "$DIR" --no-bind "$@"; }
+# namespace (nothing stays mounted on the host). See scripts/real_blender.
+in_chroot() { "$HERE/real_blender" --root "$DIR" --no-bind "$@"; }
 
 blender_works() {
     [[ -x "$DIR/usr/bin/blender" && -f "$DIR/.radiosity-provisioned" ]] || return 1
     in_chroot /usr/bin/blender -b --factory-startup --python-expr \
         'import bpy,sys; print("RB_VERSION", bpy.app.version_string); sys.exit(0)' \
-        2>/dev/null | grep -q '^RB_VERSION 4\.3'
+        2>/dev/null | grep -q "^RB_VERSION $WANT_VERSION"
 }
 
 # Blender looks up mounts via /etc/mtab, which minbase does not create (the link
@@ -63,8 +77,8 @@ if [[ ! -x "$DIR/usr/bin/apt-get" || ! -f "$DIR/.radiosity-debootstrap-done" ]];
         fi
         rm -rf --one-file-system "$DIR"
     fi
-    log "debootstrap trixie -> $DIR"
-    debootstrap --variant=minbase trixie "$DIR" "$MIRROR" >"$DIR.debootstrap.log" 2>&1 || {
+    log "debootstrap $RELEASE -> $DIR"
+    debootstrap --variant=minbase "$RELEASE" "$DIR" "$MIRROR" >"$DIR.debootstrap.log" 2>&1 || {
         tail -n 30 "$DIR.debootstrap.log" >&2; exit 1; }
     touch "$DIR/.radiosity-debootstrap-done"
     log "debootstrap done in $((SECONDS - start))s"
@@ -79,7 +93,7 @@ log "apt-get install ${PACKAGES[*]}"
 fix_mtab
 in_chroot /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
     DEBIAN_FRONTEND=noninteractive LC_ALL=C \
-    sh -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends ${PACKAGES[*]} && apt-get clean" \
+    sh -c "apt-get $APT_OPTS update -qq && apt-get $APT_OPTS install -y -qq --no-install-recommends ${PACKAGES[*]} && apt-get clean" \
     >"$DIR.apt.log" 2>&1 || { tail -n 30 "$DIR.apt.log" >&2; exit 1; }
 touch "$DIR/.radiosity-provisioned"
 
