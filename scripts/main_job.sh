@@ -28,6 +28,8 @@ t0=$SECONDS
 scripts/setup.sh
 mkdir -p "$OUT"
 PY="$ROOT/.venv/bin/python"
+BPY_VERSION="$(cat "$ROOT/.venv/.radiosity-bpy")"
+log "Blender: the bpy $BPY_VERSION module ($("$PY" -c 'import sys; print("Python %d.%d" % sys.version_info[:2])'))"
 
 BAKED="$OUT/${NAME}_baked.blend"
 t1=$SECONDS
@@ -50,7 +52,7 @@ render_s=$((SECONDS - t2))
 
 cat <<EOF
 
-Radiosity Bake main job done in $((SECONDS - t0)) s (bake ${bake_s} s, renders ${render_s} s):
+Radiosity Bake main job done in $((SECONDS - t0)) s with bpy $BPY_VERSION (bake ${bake_s} s, renders ${render_s} s):
   baked file     $BAKED
   baked render   $OUT/${NAME}_baked.png        (color attribute as emission)
   path-traced    $OUT/${NAME}_pathtraced.png   (Cycles, ${REFERENCE_SAMPLES:-128} samples)

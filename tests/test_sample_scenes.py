@@ -66,11 +66,12 @@ def load_builder():
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_file_is_small_saved_by_43_and_cycles(name):
+def test_file_is_small_saved_by_the_oldest_blender_and_cycles(name):
     path = SAMPLES / f"{name}.blend"
     assert path.stat().st_size < 1_000_000
     scene = load(name)
-    assert tuple(bpy.data.version[:2]) == (4, 3), "commit files saved by Blender 4.3.2"
+    # saved by the oldest supported Blender, so that every supported one opens them
+    assert tuple(bpy.data.version[:2]) == (4, 2), "commit files saved by bpy 4.2 LTS"
     assert scene.render.engine == "CYCLES"
     assert scene.camera is not None and scene.camera.type == "CAMERA"
     assert scene.render.resolution_x == scene.render.resolution_y
