@@ -25,6 +25,9 @@ DIR="${1:-/var/cache/radiosity-bake/$RELEASE}"
 MIRROR="${RADIOSITY_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
 APT_OPTS="-o Acquire::Check-Valid-Until=false"
 PACKAGES=(blender python3-numpy xvfb libgl1-mesa-dri xauth imagemagick)
+# Blender 5.2's extension manager imports these Python modules (Debian's package does not
+# depend on them); bpy from PyPI asks for the same.
+[[ $RELEASE == sid ]] && PACKAGES+=(python3-cattr python3-requests python3-zstandard)
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
 log() { printf '[provision_blender] %s\n' "$*" >&2; }
@@ -44,6 +47,8 @@ in_chroot() { "$HERE/real_blender" --root "$DIR" --no-bind "$@"; }
 
 blender_works() {
     [[ -x "$DIR/usr/bin/blender" && -f "$DIR/.radiosity-provisioned" ]] || return 1
+    # provisioned with this package list (a longer list installs the rest)
+    [[ "$(cat "$DIR/.radiosity-provisioned")" == "${PACKAGES[*]}" ]] || return 1
     in_chroot /usr/bin/blender -b --factory-startup --python-expr \
         'import bpy,sys; print("RB_VERSION", bpy.app.version_string); sys.exit(0)' \
         2>/dev/null | grep -q "^RB_VERSION $WANT_VERSION"
@@ -95,7 +100,7 @@ in_chroot /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
     DEBIAN_FRONTEND=noninteractive LC_ALL=C \
     sh -c "apt-get $APT_OPTS update -qq && apt-get $APT_OPTS install -y -qq --no-install-recommends ${PACKAGES[*]} && apt-get clean" \
     >"$DIR.apt.log" 2>&1 || { tail -n 30 "$DIR.apt.log" >&2; exit 1; }
-touch "$DIR/.radiosity-provisioned"
+echo "${PACKAGES[*]}" >"$DIR/.radiosity-provisioned"
 
 if ! blender_works; then
     log "blender installed but does not run; see: chroot $DIR blender -b"; exit 1

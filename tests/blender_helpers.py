@@ -44,3 +44,10 @@ def cycles_bake(obj, domain: str, name: str = "cycles") -> np.ndarray:
     buf = np.empty(n * 4, dtype=np.float32)
     me.attributes[name].data.foreach_get("color", buf)
     return buf.reshape(-1, 4)[:, :3]
+
+
+def physical_sky_type(sky_node) -> str:
+    """The physical sky with a sun disc: 'NISHITA' up to Blender 4.5, from 5.0 on
+    'MULTIPLE_SCATTERING' (single scattering is the other half of the old Nishita)."""
+    kinds = [i.identifier for i in sky_node.bl_rna.properties["sky_type"].enum_items]
+    return "NISHITA" if "NISHITA" in kinds else "MULTIPLE_SCATTERING"

@@ -11,7 +11,12 @@ from in_real_blender import run_in_real_blender
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    cycles_bake,
+    diffuse_material,
+    extract_visible,
+    physical_sky_type,
+)
 
 from radiosity_addon.blender import lights  # noqa: E402
 from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
@@ -229,10 +234,7 @@ def test_sky_texture_is_rendered_and_matches_cycles(physical):
     _world_with_image(octant_map())
     nt = bpy.context.scene.world.node_tree
     sky = nt.nodes.new("ShaderNodeTexSky")
-    kinds = [i.identifier for i in sky.bl_rna.properties["sky_type"].enum_items]
-    # Nishita with a sun disc (Blender 5 calls it single/multiple scattering)
-    sky.sky_type = (("NISHITA" if "NISHITA" in kinds else "MULTIPLE_SCATTERING")
-                    if physical else "HOSEK_WILKIE")
+    sky.sky_type = physical_sky_type(sky) if physical else "HOSEK_WILKIE"
     if physical:
         sky.sun_elevation, sky.sun_rotation = math.radians(35), math.radians(30)
     nt.nodes["Background"].inputs["Strength"].default_value = 0.2 if physical else 1.0
@@ -288,7 +290,7 @@ T.test_the_world_probe_renders_the_map_in_the_core_s_mapping()
 T._world_with_image(T.octant_map())
 nt = bpy.context.scene.world.node_tree
 sky = nt.nodes.new("ShaderNodeTexSky")
-sky.sky_type = "NISHITA"
+sky.sky_type = T.physical_sky_type(sky)
 sky.sun_elevation = math.radians(35)
 nt.links.new(sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
 T._cube()

@@ -344,7 +344,8 @@ def test_blender_c_radiosity_bake_with_installed_extension(real_blender, extensi
         import bpy, math
         nt = bpy.context.scene.world.node_tree
         sky = nt.nodes.new("ShaderNodeTexSky")
-        sky.sky_type = "NISHITA"
+        kinds = [i.identifier for i in sky.bl_rna.properties["sky_type"].enum_items]
+        sky.sky_type = "NISHITA" if "NISHITA" in kinds else "MULTIPLE_SCATTERING"
         sky.sun_elevation = math.radians(30)
         bg = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBackground")
         bg.inputs["Strength"].default_value = 0.05
