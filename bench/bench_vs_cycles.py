@@ -492,33 +492,48 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     calls = []
     baked = {"intersect": 0, "first_hit": 0, "occluded": 0}
     seen = set()
-    patched = {}
     lock = threading.Lock()  # the bake's workers query at once: += on a dict is not atomic
-    for kind in ("intersect", "first_hit", "occluded"):
-        original = getattr(raycast.EmbreeEngine, kind)
-        patched[kind] = original
 
-        def record(self, origins, dirs, *args, _original=original, _kind=kind, **kw):
-            tfar = args[0] if args else kw.get("tfar")
-            # what the engine counts: rays bounded to nothing are not cast
-            n = len(origins) if tfar is None else int(np.count_nonzero(np.asarray(tfar) > 0))
-            with lock:
-                baked[_kind] += n
-                first = _kind not in seen  # every kind gets a rate of its own
-                seen.add(_kind)
-                kept = rng.random() < keep or first
-            if kept:
-                calls.append((_kind, self._scene, np.array(origins, np.float32),
-                              np.array(dirs, np.float32),
-                              None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
-            return _original(self, origins, dirs, *args, **kw)
+    def record(kind, engine, origins, dirs, tfar):
+        # what the engine counts: rays bounded to nothing are not cast
+        n = len(origins) if tfar is None else int(np.count_nonzero(np.asarray(tfar) > 0))
+        with lock:
+            baked[kind] += n
+            first = kind not in seen  # every kind gets a rate of its own
+            seen.add(kind)
+            kept = rng.random() < keep or first
+        if kept:
+            calls.append((kind, engine._scene, np.array(origins, np.float32),
+                          np.array(dirs, np.float32),
+                          None if tfar is None else np.minimum(tfar, 1e30).astype(np.float32)))
 
-        setattr(raycast.EmbreeEngine, kind, record)
-    try:
-        bake(sc, settings)
-    finally:
-        for kind, original in patched.items():
-            setattr(raycast.EmbreeEngine, kind, original)
+    class Recording(raycast.RayEngine):
+        """An Embree engine that keeps (a sample of) the queries it answers."""
+
+        def __init__(self, *args, **kw):
+            self.inner = raycast.EmbreeEngine(*args, **kw)
+            self.name = self.inner.name
+
+        @property
+        def rays_cast(self):
+            return self.inner.rays_cast
+
+        def intersect(self, origins, dirs, tfar=None):
+            record("intersect", self.inner, origins, dirs, tfar)
+            return self.inner.intersect(origins, dirs, tfar)
+
+        def first_hit(self, origins, dirs):
+            record("first_hit", self.inner, origins, dirs, None)
+            return self.inner.first_hit(origins, dirs)
+
+        def occluded(self, origins, dirs, tfar):
+            record("occluded", self.inner, origins, dirs, tfar)
+            return self.inner.occluded(origins, dirs, tfar)
+
+        def close(self):
+            self.inner.close()
+
+    bake(sc, settings, engine_factory=Recording)
     jobs, counts = [], {"intersect": 0, "first_hit": 0, "occluded": 0}
     chunk = raycast.CHUNK
     for kind, scene, o, d, tfar in calls:

@@ -6,7 +6,7 @@ Bakes variants of the default settings (more light samples, more gather rays, fi
 hemi-cubes, finer elements, no refinement, "high"), each with seeds 0 and 1, and splits
 the relative RMSE into edge / interior vertices, faces (material + normal) and the
 vertex rows where the blocks stand on the floor.  The last variant is a diagnostic: the
-core's output-sample nudge (vertex.NUDGE) monkeypatched 10x larger.
+core's output-sample nudge (Tuning.sample_nudge) 10x larger.
 noise = RMS difference of the two seeds / √2 (one bake's own noise); bias ≈ what is left
 of the error after our noise and the reference's noise in quadrature.
 Writes bench/error_sources.json.
@@ -48,9 +48,9 @@ VARIANTS = {  # each baked with seeds 0 and 1
     "high + light 1024 + gather 4096": {"hemicube_resolution": 128, "gather_rays": 4096,
                                         "light_samples": 1024},
     # diagnostic, not a setting: output samples nudged 10x further into their faces
-    "diagnostic: high + light 1024 + gather 4096, vertex.NUDGE x10": (
+    "diagnostic: high + light 1024 + gather 4096, sample_nudge x10": (
         {"hemicube_resolution": 128, "gather_rays": 4096, "light_samples": 1024},
-        {"NUDGE": 2e-3}),
+        {"sample_nudge": 2e-3}),
 }
 
 
@@ -92,20 +92,17 @@ def main() -> int:
     inside = ((v[:, :2] > lo[:2] + 0.01) & (v[:, :2] < hi[:2] - 0.01)).all(1)  # not a wall
     contact = (mask & inside & (np.abs(v[:, 2]) < 1e-4) & (np.abs(vn[:, 2]) < 1e-6)
                & (vn[:, :2] != 0).any(1))
-    import radiosity_addon.core.vertex as core_vertex
+    from radiosity_addon.core.tuning import Tuning
 
     for name, spec in VARIANTS.items():
         kw, patch = spec if isinstance(spec, tuple) else (spec, {})
-        saved = {k: getattr(core_vertex, k) for k in patch}
-        for k, val in patch.items():
-            setattr(core_vertex, k, val)
+        tuning = Tuning(**patch)
         t0 = time.perf_counter()
-        res = bake(sc, BakeSettings(**kw))
+        res = bake(sc, BakeSettings(**kw), tuning=tuning)
         sec = time.perf_counter() - t0
         ours = vertex_values(res.corner_radiance, tri, nv)
-        other = vertex_values(bake(sc, BakeSettings(**dict(kw, seed=1))).corner_radiance, tri, nv)
-        for k, val in saved.items():
-            setattr(core_vertex, k, val)
+        other = vertex_values(bake(sc, BakeSettings(**dict(kw, seed=1)), tuning=tuning)
+                              .corner_radiance, tri, nv)
         d = ours - ref
         dn = ours - other
 

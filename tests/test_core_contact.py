@@ -9,10 +9,10 @@ against a brute-force path tracer (tests/pathtrace.py), which knows nothing of e
 import numpy as np
 from pathtrace import outgoing_radiance
 
-from radiosity_addon.core import vertex as core_vertex
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput
 from radiosity_addon.core.settings import BakeSettings
+from radiosity_addon.core.tuning import Tuning
 
 LO, HI = 0.13, 1.13  # box footprint, not on the floor grid lines
 FLOOR = 2.0
@@ -102,14 +102,14 @@ def radiance_at(sc, res, idx):
 SETTINGS = BakeSettings(max_element_size=0.25, light_samples=64, gather_rays=1024, seed=3)
 
 
-def errors():
+def errors(tuning=None):
     """(mean relative difference, rms relative difference) of the bottom rows."""
     sc, n_box = scene(floor_grid())
     idx, nrm = bottom_row(sc, n_box)
-    ours = radiance_at(sc, bake(sc, SETTINGS), idx)[:, 0]
-    # the output samples sit NUDGE (normalised) up their faces: the same points here
+    ours = radiance_at(sc, bake(sc, SETTINGS, tuning=tuning), idx)[:, 0]
+    # the output samples sit sample_nudge (normalised) up their faces: the same points here
     diag = float(np.linalg.norm(np.ptp(sc.vertices, axis=0)))
-    pts = sc.vertices[idx] + np.array([0.0, 0.0, core_vertex.NUDGE * diag])
+    pts = sc.vertices[idx] + np.array([0.0, 0.0, Tuning().sample_nudge * diag])
     ref = outgoing_radiance(sc, pts, nrm, paths=50_000, seed=1)[:, 0]
     return ours.mean() / ref.mean() - 1.0, float(np.sqrt(np.mean((ours / ref - 1.0) ** 2)))
 
@@ -121,18 +121,9 @@ def test_contact_rows_match_a_path_tracer():
     assert rms < 0.04
 
 
-def test_without_the_contact_handling_the_rows_are_too_dark(monkeypatch):
+def test_without_the_contact_handling_the_rows_are_too_dark():
     # the guard: hidden vertices left at 0 and no evaluation at contact hits
-    import radiosity_addon.core.job as job_module
-
-    original = core_vertex.Gatherer.__init__
-
-    def no_contact(self, *args, contact=None, **kwargs):
-        original(self, *args, **kwargs)
-
-    monkeypatch.setattr(core_vertex.Gatherer, "__init__", no_contact)
-    monkeypatch.setattr(job_module, "fill_hidden", lambda mesh, values, hidden: values)
-    mean, rms = errors()
+    mean, rms = errors(Tuning(contact_handling=False))
     # measured: -10 % mean, 12 % rms (with the handling: -0.2 %, 0.5 %); the bound sits
     # well clear of seed noise, which moves the mean by about ±0.5 %
     assert mean < -0.05
@@ -156,7 +147,7 @@ def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():
     pts = np.concatenate([v[near], v[idx]])
     nrms = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(near), 1)), nrm])
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    pts[len(near) :, 2] += core_vertex.NUDGE * diag
+    pts[len(near) :, 2] += Tuning().sample_nudge * diag
     ref = outgoing_radiance(sc, pts, nrms, paths=20_000, seed=2)[:, 0]
     ours = radiance_at(sc, res, np.concatenate([near, idx]))[:, 0]
     rel = ours / ref - 1.0

@@ -10,6 +10,7 @@ from radiosity_addon.core.errors import BakeInputError
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput
 from radiosity_addon.core.settings import BakeSettings
+from radiosity_addon.core.tuning import Tuning
 
 RHO = 0.8
 H, W = 64, 128
@@ -241,13 +242,13 @@ def test_sun_in_a_map_lights_a_plane_as_the_map_integrates():
     assert got[:, 0].std() / got[:, 0].mean() < 0.01
 
 
-def test_without_sun_extraction_the_same_map_speckles(monkeypatch):
+def test_without_sun_extraction_the_same_map_speckles():
     # why split_suns exists: the spot covers 0.02 % of the sky, so a vertex's 1024
     # gather rays find it a handful of times and vertices differ by tens of percent
-    monkeypatch.setattr(environment, "MAX_SUNS", 0)
     sc = plane([0, 0, 1])
     sc.environment = sun_map([0.3, 0.4, np.sqrt(1 - 0.25)])
-    got = bake(sc, BakeSettings(max_element_size=0.5)).corner_radiance.reshape(-1, 3)
+    got = bake(sc, BakeSettings(max_element_size=0.5), tuning=Tuning(max_suns=0))
+    got = got.corner_radiance.reshape(-1, 3)
     assert got[:, 0].std() / got[:, 0].mean() > 0.1
 
 

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from reference_gathering import form_factor_rows
 from scenes import closed_box
 
-from radiosity_addon.core.gathering import form_factor_rows
 from radiosity_addon.core.hemicube import pixel_samples, ray_count
 from radiosity_addon.core.mesh import build_elements, plane_groups
 from radiosity_addon.core.raycast import make_engine

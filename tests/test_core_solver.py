@@ -2,45 +2,44 @@
 
 import numpy as np
 import pytest
+from reference_gathering import form_factor_rows, gather_solve
 from scenes import assemble, closed_box, cornell_box
 
-import radiosity_addon.core.job as job_module
 from radiosity_addon.core.errors import BakeCancelled, BakeInputError
-from radiosity_addon.core.gathering import form_factor_rows, gather_solve
 from radiosity_addon.core.job import BakeJob, bake
 from radiosity_addon.core.raycast import make_engine
 from radiosity_addon.core.scene import SceneInput
 from radiosity_addon.core.settings import BakeSettings
+from radiosity_addon.core.tuning import Tuning
 
 COARSE = BakeSettings(max_element_size=0.25, refinement_passes=0, gather_rays=256)
 
 
 def face_means(job, values, faces):
     """Area-weighted mean of element values per input face group (2 triangles per cell)."""
-    m = job.mesh
-    f = faces[job._sel[m.source]]
+    m = job.elements.mesh
+    f = faces[job.prepared.occluders[m.source]]
     w = m.area
     return np.stack(
         [(values[f == k] * w[f == k, None]).sum(0) / w[f == k].sum() for k in range(f.max() + 1)]
     )
 
 
-def run(scene, settings):
-    job = BakeJob(scene, settings)
+def run(scene, settings, tuning=None):
+    job = BakeJob(scene, settings, tuning=tuning)
     while not job.step(1.0):
         pass
     return job, job.result()
 
 
-def test_white_furnace(monkeypatch):
+def test_white_furnace():
     # closed enclosure, uniform ρ and E everywhere: L = E / (1 - ρ)
     # Every surface is an emitter here, so the 16 + 32 rays per element vertex of the
     # first bounce leave ≈ 0.4 % rms per vertex and a 1.0–1.3 % worst vertex (16 seeds);
     # 128 + 256 bring the worst of 16 seeds to 0.84 %, which the 1 % bound can hold.
-    monkeypatch.setattr(job_module, "ELEMENT_LIGHT_SAMPLES", 128)
-    monkeypatch.setattr(job_module, "ELEMENT_GATHER_RAYS", 256)
     rho, e = 0.6, 1.0
-    job, res = run(closed_box(cuts=2, rho=rho, emission=e), COARSE)
+    more = Tuning(element_light_samples=128, element_gather_rays=256)
+    job, res = run(closed_box(cuts=2, rho=rho, emission=e), COARSE, more)
     want = e / (1 - rho)
     # the output (vertex values) everywhere; the element solution per face
     assert np.allclose(res.corner_radiance, want, rtol=0.01)
@@ -57,12 +56,13 @@ def test_energy_is_conserved_in_a_closed_box():
     sc.tri_material[32:64] = 1  # second face coloured
     sc.tri_material[:2] = 2  # one small cell emits
     job, res = run(sc, BakeSettings(max_element_size=0.2, convergence=1e-5))
-    m = job.mesh
-    rho = job.rho_e
-    refl = res.element_radiance - job.emit_e
-    emitted = np.pi * (job.emit_e * m.area[:, None]).sum(0)
+    m = job.elements.mesh
+    rho = job.elements.reflectance
+    emit = job.elements.emission
+    refl = res.element_radiance - emit
+    emitted = np.pi * (emit * m.area[:, None]).sum(0)
     # light arriving straight from the emitter (it enters the solution at the vertices)
-    incident = (np.pi * job.element_direct[:, 0] / rho * m.area[:, None]).sum(0)
+    incident = (np.pi * job.light.element[:, 0] / rho * m.area[:, None]).sum(0)
     absorbed = (np.pi * refl / np.maximum(rho, 1e-9) * (1 - rho) * m.area[:, None]).sum(0)
     # shooting loses nothing: everything that arrived is finally absorbed
     assert absorbed == pytest.approx(incident, rel=0.005)
@@ -102,32 +102,33 @@ def test_shooting_equals_gathering():
             max_element_size=0.2, refinement_passes=0, convergence=1e-6, hemicube_resolution=64
         ),
     )
-    m = job.mesh
+    m = job.elements.mesh
     f = form_factor_rows(
         m, make_engine(m.corners), np.arange(len(m)), 64, 8, np.random.default_rng(5)
     )
-    ref = gather_solve(f, job.rho_e, job.element_direct[:, 0])
+    ref = gather_solve(f, job.elements.reflectance, job.light.element[:, 0])
     got = face_means(job, job.shooter.L[:, 0], faces)
     want = face_means(job, ref, faces)
     assert np.allclose(got[:5], want[:5], rtol=0.01)
     # and the light really went round: bounced light is a sizeable part of the total
-    direct = face_means(job, job.element_direct[:, 0], faces)
+    direct = face_means(job, job.light.element[:, 0], faces)
     assert (got[:5].sum() - direct[:5].sum()) > 0.3 * direct[:5].sum()
 
 
 def test_jacobi_and_gauss_seidel_agree():
     sc, _ = small_room()
     job = BakeJob(sc, BakeSettings(max_element_size=0.25, refinement_passes=0))
-    next(job._it)
-    job.step(0.01)
-    m = job.mesh
+    while job.elements is None:
+        job.step(0.001)
+    m = job.elements.mesh
     f = form_factor_rows(
         m, make_engine(m.corners), np.arange(len(m)), 16, 1, np.random.default_rng(0)
     )
     # both run to full convergence (the default stop is relative to the brightest
     # element, which leaves dim ones at ~1e-4 of their own value)
-    a = gather_solve(f, job.rho_e, job.emit_e, method="jacobi", iterations=2000, tol=1e-13)
-    b = gather_solve(f, job.rho_e, job.emit_e, method="gauss-seidel", iterations=2000, tol=1e-13)
+    rho, emit = job.elements.reflectance, job.elements.emission
+    a = gather_solve(f, rho, emit, method="jacobi", iterations=2000, tol=1e-13)
+    b = gather_solve(f, rho, emit, method="gauss-seidel", iterations=2000, tol=1e-13)
     assert np.allclose(a, b, rtol=1e-5)
 
 
@@ -199,7 +200,8 @@ def test_ambient_term_brings_partial_solutions_close():
     job.step(0.05)
     with_ambient = job.preview_corners()
     amb = job.shooter.ambient()
-    without = with_ambient - job.samples.reflectance[job.corner_sample] * amb
+    prep = job.prepared
+    without = with_ambient - prep.samples.reflectance[prep.corner_sample] * amb
     err = lambda x: np.abs(x - final).mean()  # noqa: E731
     assert err(with_ambient) < err(without)
     job.close()
@@ -241,22 +243,28 @@ def test_same_picture_at_any_scale():
         assert other.mean() == pytest.approx(out[1].mean(), rel=0.005)
 
 
-def test_ray_count_is_every_ray_the_engines_cast(monkeypatch):
+def test_ray_count_is_every_ray_the_engines_cast():
     """stats["rays"] (the benchmark's throughput numerator) counts each ray cast by either
     of the bake's engines (the elements', and the input triangles' for shadow rays) once;
     rays bounded to nothing (tfar <= 0) are not cast and not counted."""
-    import radiosity_addon.core.raycast as raycast
+    from radiosity_addon.core.raycast import EmbreeEngine
 
     seen = []
-    for name in ("intersect", "first_hit", "occluded"):
-        original = getattr(raycast.EmbreeEngine, name)
 
-        def counted(self, origins, dirs, *args, _original=original):
-            tfar = args[0] if args else None  # rays bounded to nothing are not cast
+    class Counted(EmbreeEngine):  # the bake's engines, counted from outside
+        def intersect(self, origins, dirs, tfar=None):
             seen.append(len(origins) if tfar is None else int(np.count_nonzero(tfar > 0)))
-            return _original(self, origins, dirs, *args)
+            return super().intersect(origins, dirs, tfar)
 
-        monkeypatch.setattr(raycast.EmbreeEngine, name, counted)
-    res = bake(cornell_box(cuts=4), BakeSettings(max_element_size=0.1, refinement_passes=1))
+        def first_hit(self, origins, dirs):
+            seen.append(len(origins))
+            return super().first_hit(origins, dirs)
+
+        def occluded(self, origins, dirs, tfar):
+            seen.append(int(np.count_nonzero(tfar > 0)))
+            return super().occluded(origins, dirs, tfar)
+
+    res = bake(cornell_box(cuts=4), BakeSettings(max_element_size=0.1, refinement_passes=1),
+               engine_factory=Counted)
     assert res.stats["refine_rays"] > 0
     assert res.stats["rays"] == sum(seen)

@@ -93,14 +93,14 @@ class EnvironmentMap:
         )
 
 
-def find_spots(env: EnvironmentMap) -> list[np.ndarray]:
+def find_spots(env: EnvironmentMap, max_spots: int = MAX_SUNS) -> list[np.ndarray]:
     """Flat pixel indices of each bright spot of ``env`` (see split_suns), brightest first.
 
     Candidates are pixels brighter than ``SUN_CONTRAST`` × the map's mean luminance (so
     they cover at most 1/20 of the sphere). From the brightest one, a spot takes the
     candidates in order of their angle to it, up to ``SUN_RADIUS`` or to the first gap of
     a few pixels (a second spot beside it is a spot of its own); a wider bright region (a
-    softbox, a bright haze) is covered by several spots, up to ``MAX_SUNS``."""
+    softbox, a bright haze) is covered by several spots, up to ``max_spots``."""
     lum = luminance(env.radiance).reshape(-1)
     threshold = spot_threshold(env)
     cand = np.flatnonzero(lum > threshold) if threshold > 0 else np.zeros(0, np.int64)
@@ -110,7 +110,7 @@ def find_spots(env: EnvironmentMap) -> list[np.ndarray]:
     gap = SPOT_GAP_PIXELS * np.pi / h  # further apart than this: not one spot
     free = np.ones(len(cand), bool)
     spots = []
-    while free.any() and len(spots) < MAX_SUNS:
+    while free.any() and len(spots) < max_spots:
         peak = int(np.argmax(np.where(free, clum, -1.0)))
         idx = np.flatnonzero(free)
         ang = np.arccos(np.clip(dirs[idx] @ dirs[peak], -1.0, 1.0))
@@ -145,14 +145,16 @@ def sun_of(dirs: np.ndarray, radiance: np.ndarray, omega: np.ndarray, pixel: flo
     return SunLight(direction=axis, irradiance=irradiance, angle=float(angle))
 
 
-def split_suns(env: EnvironmentMap) -> tuple[EnvironmentMap, list[SunLight]]:
+def split_suns(
+    env: EnvironmentMap, max_suns: int = MAX_SUNS
+) -> tuple[EnvironmentMap, list[SunLight]]:
     """Take the bright parts of ``env`` (find_spots) out as sun lights.
 
     A sun's pixels hand all their light to it and go black in the map, so the map and
     the suns together hold the map's light exactly. (Keeping the threshold's radiance in
-    them left a 15° softbox's pixels at 44 % for the gather, and 3 % speckle.) What stays
+    them left a wide softbox's pixels part of their light for the gather, and speckle.) What stays
     is at most 20× the mean: smooth enough for the cosine gather."""
-    spots = find_spots(env)
+    spots = find_spots(env, max_suns)
     if not spots:
         return env, []
     h, w, _ = env.radiance.shape

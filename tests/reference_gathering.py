@@ -1,15 +1,16 @@
-"""Full-matrix radiosity for small scenes: the reference progressive shooting is tested
-against. Stores the E×E form-factor matrix, so keep E to a few thousand."""
+"""Full-matrix radiosity for small scenes: the reference that progressive shooting is
+tested against (not part of the product). Stores the E×E form-factor matrix, so keep E
+to a few thousand."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .geometry import orthonormal_frames, sample_triangles
-from .hemicube import pixel_samples
-from .mesh import ElementMesh
-from .raycast import RayEngine
-from .sampling import to_world
+from radiosity_addon.core.geometry import orthonormal_frames, sample_triangles
+from radiosity_addon.core.hemicube import pixel_samples
+from radiosity_addon.core.mesh import ElementMesh
+from radiosity_addon.core.raycast import RayEngine
+from radiosity_addon.core.sampling import to_world
 
 
 def form_factor_rows(

@@ -1,0 +1,155 @@
+"""The last stage: radiance at the output samples (no bpy).
+
+At every stored point: emission + albedo × (exact direct light by shadow rays + a
+cosine-weighted gather of the element solution for the bounced light). The element
+solution is read as exact direct light at element vertices plus the smoothed bounces
+after it; vertices nothing sees (under or inside other geometry) are left out of the
+averages and filled from their visible neighbours, so no contact darkens what is seen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .chunks import Chunks, Stage
+from .direct import DirectLight
+from .element_light import ElementLight, Elements
+from .gather import FinalGather, HitTable
+from .gouraud import fill_hidden, vertex_average
+from .prepare import Prepared
+from .raycast import RayEngine
+from .samples import Samples, element_vertex_samples, sample_edges
+from .settings import BakeSettings
+from .smoothing import smooth_indirect
+from .tuning import Tuning
+
+
+@dataclass(frozen=True)
+class Output:
+    corner_radiance: np.ndarray  # (T, 3, 3) at each input corner
+    element_vertex_radiance: np.ndarray  # (N, 3) at the element mesh's vertices
+    stats: dict  # hidden_vertices, contact_elements, gather_rays, element_gather_rays
+
+
+@dataclass(frozen=True)
+class SolutionAtVertices:
+    """The element solution as the final gather reads it, per element vertex and side."""
+
+    reflected: np.ndarray  # (N, 2, 3) exact direct + smoothed indirect
+    indirect: np.ndarray  # (N, 2, 3) what is not lamp or emitter light (bounces, sky)
+    contact: np.ndarray | None  # (E, 2) elements partly under other geometry
+    hidden: int  # vertices nothing sees
+
+
+def solution_at_vertices(
+    elements: Elements, light: ElementLight, reflected: np.ndarray, hits: HitTable,
+    tuning: Tuning,
+) -> SolutionAtVertices:
+    """Element vertex values of the element solution (``reflected`` (E, 2, 3): what the
+    shooting left on each element side)."""
+    mesh = elements.mesh
+    indirect_e = reflected - light.element
+    vi = np.zeros_like(light.vertex)
+    vd = np.zeros_like(light.vertex)
+    vs = np.zeros_like(light.vertex)
+    count = 0
+    contact = np.zeros((len(mesh), 2), bool)
+    two = elements.two_sided_vertices()
+    for side in (0, 1):
+        if tuning.contact_handling:
+            hid = hits.hidden(light.vertex_rows[:, side], light.vertex[:, side])
+            if side == 1:  # one-sided vertices have no back to hide
+                hid &= two
+        else:
+            hid = np.zeros(len(mesh.vertices), bool)
+        under = hid[mesh.tris]
+        contact[:, side] = under.any(axis=1) & ~under.all(axis=1)
+        keep = 1.0 - under.all(axis=1)  # elements wholly hidden drop out
+        vi[:, side] = fill_hidden(mesh, vertex_average(mesh, indirect_e[:, side], keep), hid)
+        vd[:, side] = fill_hidden(mesh, light.vertex[:, side], hid)
+        vs[:, side] = fill_hidden(mesh, light.vertex_sky[:, side], hid)
+        count += int(hid.sum())
+    return SolutionAtVertices(vd + vi, vi + vs, contact if tuning.contact_handling else None,
+                              count)
+
+
+def final_gather(
+    prep: Prepared,
+    elements: Elements,
+    light: ElementLight,
+    reflected: np.ndarray,  # (E, 2, 3) the shooting's solution per element side
+    engine: RayEngine,
+    direct: DirectLight,
+    settings: BakeSettings,
+    tuning: Tuning,
+    chunks: Chunks,
+    *,
+    element_output: bool,
+    rays_cast: Callable[[], int],
+    progress: Callable[[float], None],
+) -> Stage[Output]:
+    """Radiance at the output samples; with ``element_output`` also gathered at the
+    element vertices (for baked copies), otherwise they get the element solution."""
+    st = settings
+    mesh = elements.mesh
+    sol = solution_at_vertices(elements, light, reflected, HitTable(len(mesh)), tuning)
+    contact = sol.contact if sol.contact is not None else np.zeros((len(mesh), 2), bool)
+    gather = FinalGather(
+        mesh, engine, direct, elements.emission, elements.two_sided, prep.scene.sky,
+        tuning.ray_offset, prep.scene.environment,
+        vertex_reflected=sol.reflected,
+        # what a short hit interpolates besides its exact lamp and emitter light
+        vertex_indirect=sol.indirect,
+        reflectance=elements.reflectance,
+        # contact elements are evaluated where hit; their filled corners stay as they are
+        element_offset=np.where(contact[..., None], 0.0, light.shift),
+        contact=sol.contact,
+    )
+    stats = {"hidden_vertices": sol.hidden, "contact_elements": int(contact.any(axis=1).sum())}
+    smp = prep.samples
+    rays0 = rays_cast()
+    direct_l, indirect, hmean = yield from _gather_at(
+        gather, smp, st, chunks, lambda f: progress(0.7 + 0.3 * f))
+    if st.smoothing_passes > 0:
+        indirect = smooth_indirect(
+            indirect,
+            hmean,
+            smp.vertex_position,
+            sample_edges(prep.corner_sample, prep.valid),
+            st.smoothing_radius,
+            st.smoothing_passes,
+        )
+    out = smp.emission + smp.reflectance * (direct_l + indirect)
+    stats["gather_rays"] = rays_cast() - rays0
+    cs = prep.corner_sample
+    corner = np.where(cs[..., None] >= 0, out[cs], 0.0)
+    if element_output:
+        esmp = element_vertex_samples(mesh, elements.reflectance, elements.emission,
+                                      tuning.sample_nudge)
+        rays1 = rays_cast()
+        ed, ei, _ = yield from _gather_at(
+            gather, esmp, st, chunks, lambda f: progress(0.95 + 0.05 * f))
+        stats["element_gather_rays"] = rays_cast() - rays1
+        ev_rad = esmp.emission + esmp.reflectance * (ed + ei)
+    else:
+        ev_rad = sol.reflected[:, 0] + vertex_average(mesh, elements.emission)
+    return Output(corner, ev_rad, stats)
+
+
+def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done):
+    """(direct, indirect, harmonic mean hit distance) at samples, in chunks."""
+    n = len(smp)
+    direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+
+    def work(sl: slice, rng: np.random.Generator) -> None:
+        got = gather.gather(
+            smp.position[sl], smp.normal[sl], smp.geo_normal[sl],
+            st.gather_rays, st.light_samples, rng,
+        )
+        direct[sl], indirect[sl], hmean[sl] = got.direct, got.indirect, got.hit_distance
+
+    yield from chunks.run(n, 512, work, done)
+    return direct, indirect, hmean

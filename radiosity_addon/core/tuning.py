@@ -1,0 +1,35 @@
+"""The method's own constants, in one object that a bake is given (no bpy).
+
+An artist never sets these (that is :class:`settings.BakeSettings`); tests and the bench
+vary them by passing another ``Tuning`` instead of patching module constants. The switches
+at the end turn a stage of the method off, to show what it is for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Tuning:
+    # ray origins leave their surface by this much (normalised units: diagonal = 1)
+    ray_offset: float = 1e-5
+    # output samples on an open border move this far into their own faces
+    sample_nudge: float = 2e-4
+    # chunks and shooting parts in flight at once. Fixed, not the core count, so a seed
+    # gives the same bake on any machine; more cores go to Embree's own threads.
+    workers: int = 2
+    # shadow rays per element vertex and light when deciding where to refine
+    refine_light_samples: int = 16
+    # shadow rays and gather rays per element vertex of the element solution's direct light
+    element_light_samples: int = 16
+    element_gather_rays: int = 32
+    # relative spread of an element's vertex direct light that earns an area correction
+    element_spread: float = 0.1
+    # peak memory per element, for the estimate shown before a bake
+    bytes_per_element: int = 1200
+    # bright parts of an environment map taken out as sun lights, at most
+    max_suns: int = 16
+    # stages that can be switched off (for tests that show what each is for)
+    element_correction: bool = True  # area-average direct light of uneven elements
+    contact_handling: bool = True  # fill hidden vertices; evaluate gather hits on contacts
