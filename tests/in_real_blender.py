@@ -10,7 +10,7 @@ from pathlib import Path
 
 _PREAMBLE = """\
 import math, sys, types
-sys.path[:0] = [{repo!r}, {tests!r}]
+sys.path[:0] = [{repo!r}, {tests!r}, {tests!r} + "/core", {tests!r} + "/blender"]
 import bpy
 import numpy as np
 def deco(*a, **k):  # any pytest.mark.X / pytest.mark.X(...): leave the function as is

@@ -11,7 +11,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-SAMPLES = Path(__file__).resolve().parent.parent / "sample_blends"
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_blends"
 NAMES = ("cornell_box", "window_room", "lights_showcase", "instances_modifiers", "hdri_courtyard")
 CUTS = 16
 

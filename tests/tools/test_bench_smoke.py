@@ -13,7 +13,7 @@ import pytest
 
 from bench import bench_vs_cycles as bvc
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_relative_rmse_identical_is_zero():

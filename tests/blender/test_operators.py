@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 
 import numpy as np
@@ -18,22 +17,6 @@ from radiosity_addon.core.settings import BakeSettings  # noqa: E402
 
 ATTR = "RadiosityBake"
 
-
-def _have(module: str, name: str | None = None) -> bool:
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return False
-    return name is None or hasattr(mod, name)
-
-
-# The bake needs the core's BakeJob and the extraction/attribute writers of the Blender layer.
-HAVE_BAKE = _have("radiosity_addon.core.job", "BakeJob") and all(
-    _have(f"radiosity_addon.blender.{m}") for m in ("scope", "extract", "attributes")
-)
-needs_bake = pytest.mark.skipif(
-    not HAVE_BAKE, reason="core.job.BakeJob or blender.{scope,extract,attributes} missing"
-)
 
 FAST = dict(hemicube_resolution=16, light_samples=8, gather_rays=16, max_element_size=0.25,
             refinement_passes=0)
@@ -220,7 +203,6 @@ def test_panel_and_object_properties(addon):
 # --- bake operator ----------------------------------------------------------------------
 
 
-@needs_bake
 def test_blocking_bake_writes_attribute(addon):
     scene, floor, lamp = make_scene()
     result = bpy.ops.radiosity.bake()
@@ -235,7 +217,6 @@ def test_blocking_bake_writes_attribute(addon):
     assert rgb.max() > 1.5 * rgb.min()
 
 
-@needs_bake
 def test_invoke_in_background_runs_to_completion(addon):
     scene, floor, _lamp = make_scene(data_type="BYTE_COLOR")
     assert bpy.app.background
@@ -243,7 +224,6 @@ def test_invoke_in_background_runs_to_completion(addon):
     assert floor.data.color_attributes[ATTR].data_type == "BYTE_COLOR"
 
 
-@needs_bake
 def test_bake_error_reports_and_leaves_scene_unchanged(addon):
     scene, floor, lamp = make_scene()
     bpy.data.objects.remove(lamp)
@@ -255,14 +235,12 @@ def test_bake_error_reports_and_leaves_scene_unchanged(addon):
     assert_same_state(before, mesh_state(floor.data))
 
 
-@needs_bake
 def test_nothing_to_bake(addon):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     with pytest.raises(RuntimeError, match="(?i)nothing to bake"):
         bpy.ops.radiosity.bake()
 
 
-@needs_bake
 def test_clear_removes_the_bake(addon):
     scene, floor, _lamp = make_scene()
     floor.data.color_attributes.new("Col", "BYTE_COLOR", "POINT")
@@ -276,7 +254,6 @@ def test_clear_removes_the_bake(addon):
 # --- the session as the modal operator drives it ----------------------------------------
 
 
-@needs_bake
 def test_session_steps_preview_and_cancel_restore_exactly(addon):
     from radiosity_addon.blender.session import BakeSession
 
@@ -315,7 +292,6 @@ def test_session_steps_preview_and_cancel_restore_exactly(addon):
     session.cancel()  # idempotent
 
 
-@needs_bake
 def test_session_finish_replaces_preview_with_final(addon):
     from radiosity_addon.blender.session import BakeSession
 
@@ -332,7 +308,6 @@ def test_session_finish_replaces_preview_with_final(addon):
     assert "elements" in summary.message()
 
 
-@needs_bake
 def test_session_cancel_during_blocking_run(addon):
     from radiosity_addon.blender.session import BakeSession
     from radiosity_addon.core.errors import BakeCancelled
@@ -348,7 +323,6 @@ def test_session_cancel_during_blocking_run(addon):
 # --- Edit Mode --------------------------------------------------------------------------
 
 
-@needs_bake
 def test_bake_in_edit_mode_uses_edits_and_survives(addon):
     import bmesh
 
@@ -372,7 +346,6 @@ def test_bake_in_edit_mode_uses_edits_and_survives(addon):
     assert floor_colors(floor)[:, :3].max() > 0
 
 
-@needs_bake
 def test_session_cancel_in_edit_mode_returns_to_edit_mode(addon):
     from radiosity_addon.blender.session import BakeSession
 
@@ -393,7 +366,6 @@ def test_session_cancel_in_edit_mode_returns_to_edit_mode(addon):
 # --- output modes, scope, re-baking -----------------------------------------------------
 
 
-@needs_bake
 def test_baked_copies_then_rebake_then_clear(addon):
     scene, floor, lamp = make_scene(output_mode="COPIES")
     floor_state = mesh_state(floor.data)
@@ -427,7 +399,6 @@ def test_baked_copies_then_rebake_then_clear(addon):
     assert not floor.hide_viewport and not floor.hide_render
 
 
-@needs_bake
 def test_selected_scope_bakes_only_selection_in_the_light_of_the_scene(addon):
     scene, floor, lamp = make_scene()
     # A blocker between the lamp and the floor's centre; not selected, so not baked,
@@ -456,7 +427,6 @@ def test_selected_scope_bakes_only_selection_in_the_light_of_the_scene(addon):
     assert centre < ring
 
 
-@needs_bake
 def test_exposure_is_in_stops(addon):
     scene, floor, _lamp = make_scene()
     bpy.ops.radiosity.bake()
@@ -580,7 +550,7 @@ def test_modal_bake_in_real_blender(real_blender, tmp_path, scenario):
     script = tmp_path / "modal.py"
     script.write_text(MODAL_SCRIPT)
     out = tmp_path / "log.json"
-    repo = str(__import__("pathlib").Path(__file__).resolve().parent.parent)
+    repo = str(__import__("pathlib").Path(__file__).resolve().parents[2])
     env = dict(os.environ, TMPDIR=str(tmp_path))
     proc = subprocess.run(
         [str(real_blender), "--xvfb", "blender", "--factory-startup", "--enable-event-simulate",
@@ -610,7 +580,6 @@ def test_modal_bake_in_real_blender(real_blender, tmp_path, scenario):
         assert not final["running"]
 
 
-@needs_bake
 def test_attribute_rebake_with_linked_duplicate_keeps_one_copy(addon):
     scene, floor, _lamp = make_scene()
     twin = floor.copy()  # shares floor's mesh: it can only get a baked copy

@@ -38,7 +38,7 @@ from radiosity_addon.core.errors import BakeInputError  # noqa: E402
 from radiosity_addon.core.job import BakeJob  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CLI_FAST = ["--hemicube-resolution", "16", "--light-samples", "8", "--gather-rays", "16",
             "--max-element-size", "0.5", "--refinement-passes", "0"]
 

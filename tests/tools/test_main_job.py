@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CORNELL = REPO / "sample_blends" / "cornell_box.blend"
 RENDER = REPO / "scripts" / "render_result.py"
 RES = 64

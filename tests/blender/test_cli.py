@@ -4,7 +4,6 @@ and the ``blender -c radiosity_bake`` callback in-process."""
 from __future__ import annotations
 
 import hashlib
-import importlib
 import os
 import subprocess
 import sys
@@ -15,26 +14,11 @@ import pytest
 
 pytest.importorskip("bpy")
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TIMEOUT = 300
 FAST = ["--hemicube-resolution", "16", "--light-samples", "8", "--gather-rays", "16",
         "--max-element-size", "0.5", "--refinement-passes", "0"]
 
-
-def _have(module: str, name: str | None = None) -> bool:
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return False
-    return name is None or hasattr(mod, name)
-
-
-HAVE_BAKE = _have("radiosity_addon.core.job", "BakeJob") and all(
-    _have(f"radiosity_addon.blender.{m}") for m in ("scope", "extract", "attributes")
-)
-needs_bake = pytest.mark.skipif(
-    not HAVE_BAKE, reason="core.job.BakeJob or blender.{scope,extract,attributes} missing"
-)
 
 # Builds test scenes with plain bpy (no add-on): python SCRIPT OUT.blend KIND
 SCENE_SCRIPT = textwrap.dedent('''
@@ -213,7 +197,6 @@ def test_blender_command_callback_in_process(capsys):
 # --- baking -----------------------------------------------------------------------------
 
 
-@needs_bake
 def test_bake_writes_output_and_keeps_input(blends, tmp_path):
     before = digest(blends["lit"])
     out = tmp_path / "baked.blend"
@@ -231,7 +214,6 @@ def test_bake_writes_output_and_keeps_input(blends, tmp_path):
     assert "ACTIVE RadiosityBake" in check.stdout
 
 
-@needs_bake
 def test_bake_options_and_overwrite_in_place(blends, tmp_path):
     src = tmp_path / "scene.blend"
     src.write_bytes(blends["lit"].read_bytes())
@@ -244,7 +226,6 @@ def test_bake_options_and_overwrite_in_place(blends, tmp_path):
     assert not list(tmp_path.glob("*.blend1"))
 
 
-@needs_bake
 def test_batch_into_directory(blends, tmp_path):
     a, b = tmp_path / "a.blend", tmp_path / "b.blend"
     a.write_bytes(blends["lit"].read_bytes())
@@ -257,7 +238,6 @@ def test_batch_into_directory(blends, tmp_path):
     assert "[1/2]" in proc.stdout and "[2/2]" in proc.stdout
 
 
-@needs_bake
 def test_no_light_is_an_error(blends, tmp_path):
     before = digest(blends["dark"])
     out = tmp_path / "out.blend"
@@ -266,7 +246,6 @@ def test_no_light_is_an_error(blends, tmp_path):
     assert not out.exists() and digest(blends["dark"]) == before
 
 
-@needs_bake
 def test_nothing_to_bake_is_an_error(blends, tmp_path):
     out = tmp_path / "out.blend"
     proc = run_cli("bake", blends["empty"], "-o", out, *FAST)
@@ -274,7 +253,6 @@ def test_nothing_to_bake_is_an_error(blends, tmp_path):
     assert not out.exists()
 
 
-@needs_bake
 def test_batch_continues_after_a_failing_file(blends, tmp_path):
     outdir = tmp_path / "out"
     outdir.mkdir()
@@ -283,7 +261,6 @@ def test_batch_continues_after_a_failing_file(blends, tmp_path):
     assert sorted(p.name for p in outdir.iterdir()) == ["lit.blend"]
 
 
-@needs_bake
 def test_open_file_mode_like_blender_b_file_c(blends, tmp_path):
     """``blender -b scene.blend -c radiosity_bake -o out.blend``: no input argument, the
     open file is baked."""

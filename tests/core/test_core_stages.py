@@ -1,0 +1,152 @@
+"""The pipeline's stages called one by one, each against what it promises."""
+
+import numpy as np
+import pytest
+from scenes import assemble
+
+from radiosity_addon.core.chunks import Chunks, finish
+from radiosity_addon.core.direct import DirectLight, Emitters
+from radiosity_addon.core.element_light import Elements, correct, element_direct
+from radiosity_addon.core.gather import HitTable, SkyGather
+from radiosity_addon.core.geometry import uniform_barycentric
+from radiosity_addon.core.mesh import build_elements
+from radiosity_addon.core.prepare import prepare
+from radiosity_addon.core.raycast import make_engine
+from radiosity_addon.core.scene import PointLight
+from radiosity_addon.core.settings import BakeSettings
+from radiosity_addon.core.smoothing import smooth_indirect
+from radiosity_addon.core.tuning import Tuning
+
+RHO = 0.5
+
+
+def lit_floor(height: float, seed: int):
+    """A 2 × 2 floor of coarse elements with a point light ``height`` above it: the
+    element stages run on it, and the exact area mean of every element's direct light."""
+    quads = [([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], "white", 1)]
+    sc = assemble(quads, {"white": ((RHO,) * 3, (0, 0, 0))})
+    sc.lights = [PointLight(np.array([0.13, 0.07, height]), np.ones(3))]
+    tuning = Tuning()
+    prep = prepare(sc, BakeSettings(max_element_size=0.25, refinement_passes=0), tuning)
+    occ = prep.occluders
+    mesh = build_elements(prep.corners[occ], prep.groups[occ], prep.element_size,
+                          prep.patch_size)
+    elements = Elements.of(prep, mesh)
+    emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, elements.emission)
+    direct = DirectLight(make_engine(prep.corners[occ]), emitters, prep.scene.lights,
+                         tuning.ray_offset)
+    gather = SkyGather(mesh, make_engine(mesh.corners), direct, elements.emission,
+                       elements.two_sided, prep.scene.sky, tuning.ray_offset, None)
+    rng = np.random.default_rng(seed)
+    chunks = Chunks(rng, tuning.workers, 2)
+    # the exact area mean of ρ E / π over each element: I cos θ / r², by quadrature
+    light = prep.scene.lights[0]  # normalised with the scene
+    u = np.random.default_rng(99).random((2, 4096))
+    x = np.einsum("kc,ecd->ekd", uniform_barycentric(u[0], u[1]), mesh.corners)
+    d = light.position - x
+    e = light.intensity[0] * d[..., 2] / np.sum(d * d, axis=-1) ** 1.5
+    exact = RHO * e.mean(axis=1) / np.pi
+    return elements, gather, tuning, chunks, rng, exact
+
+
+@pytest.mark.parametrize("height", [0.1, 0.2])
+def test_element_direct_light_is_exact_at_vertices_and_corrected_to_the_area_mean(height):
+    elements, gather, tuning, chunks, rng, exact = lit_floor(height, seed=1)
+    mesh = elements.mesh
+    light = finish(element_direct(elements, gather, tuning, chunks))
+    # at the vertices: the closed form (a point light without a radius is one exact ray)
+    lamp = gather.direct.lights[0]
+    d = lamp.position - mesh.vertices
+    at_v = RHO * lamp.intensity[0] * d[:, 2] / np.sum(d * d, axis=1) ** 1.5 / np.pi
+    # (border vertices are nudged a hair into the face)
+    np.testing.assert_allclose(light.vertex[:, 0, 0], at_v, rtol=3e-3)
+    assert not light.vertex[:, 1].any()  # one-sided: no back
+    # the vertex mean misses the curvature of the light across each element ...
+    fixed = finish(correct(elements, light, gather, tuning, chunks, rng))
+    assert fixed.corrected > 0.9 * len(mesh)
+    np.testing.assert_allclose(fixed.element - light.element, fixed.shift)
+    a = mesh.area
+    total = (fixed.element[:, 0, 0] * a).sum() / (exact * a).sum()
+    assert total == pytest.approx(1.0, abs=0.03)  # the power is right
+    # ... which the correction takes out: one random point per element is unbiased, so
+    # the mean of a few corrections comes close to the exact area mean of every element
+    runs = [fixed.element]
+    for seed in range(15):
+        r = np.random.default_rng(100 + seed)
+        runs.append(finish(correct(elements, light, gather, tuning, Chunks(r, 2, 2), r)).element)
+
+    def err(x):
+        return np.sqrt(np.mean((x[:, 0, 0] / exact - 1) ** 2))
+
+    assert err(np.mean(runs, axis=0)) < 0.3 * err(light.element), (
+        err(np.mean(runs, axis=0)), err(light.element))
+
+
+def test_correction_leaves_even_elements_alone():
+    elements, gather, _, chunks, rng, _ = lit_floor(0.2, seed=2)
+    light = finish(element_direct(elements, gather, Tuning(), chunks))
+    # vertices within 100 % of each other count as even: nothing to correct
+    same = finish(correct(elements, light, gather, Tuning(element_spread=1.0), chunks, rng))
+    assert same is light and same.corrected == 0
+
+
+def test_hit_table_rows_and_hidden_points():
+    h = HitTable(3)
+    assert (h.sky, h.nothing, h.size) == (6, 7, 8)
+    assert h.row(np.array([2]), np.array([1]))[0] == 5 and h.side(np.array([5]))[0] == 1
+    rows = np.array([[1, 3, 7], [1, 3, 0], [1, 3, 6], [5, 5, 5]])
+    direct = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0]], float)
+    # all backs (or nothing) and no direct light: hidden; a front or the sky: seen
+    assert h.hidden(rows, direct).tolist() == [True, False, False, False]
+    assert h.per_side(np.arange(12.0).reshape(3, 2, 2))[[0, 5, 6, 7]].tolist() == [
+        [0, 1], [10, 11], [0, 0], [0, 0]]
+
+
+def _grid(n: int):
+    """Samples on an n × n grid of unit spacing and its edges."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    pos = np.column_stack([i.ravel(), j.ravel(), np.zeros(n * n)]).astype(float)
+    idx = np.arange(n * n).reshape(n, n)
+    edges = np.concatenate([np.column_stack([idx[:-1].ravel(), idx[1:].ravel()]),
+                            np.column_stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()])])
+    return pos, edges
+
+
+def test_bounce_smoothing_keeps_smooth_light_and_pools_noise():
+    pos, edges = _grid(30)
+    far = np.full(len(pos), 100.0)  # what every sample sees is far away: pool widely
+    flat = np.tile([0.2, 0.3, 0.4], (len(pos), 1))
+    np.testing.assert_allclose(smooth_indirect(flat, far, pos, edges, 0.1, 3), flat)
+    ramp = flat * (1.0 + 0.01 * pos[:, :1])  # linear light stays linear away from borders
+    inner = (pos[:, :2].min(axis=1) >= 3) & (pos[:, :2].max(axis=1) <= 26)
+    got = smooth_indirect(ramp, far, pos, edges, 0.1, 3)
+    np.testing.assert_allclose(got[inner], ramp[inner], rtol=1e-9)
+    noisy = flat * np.random.default_rng(0).lognormal(0.0, 0.2, (len(pos), 1))
+    got = smooth_indirect(noisy, far, pos, edges, 0.1, 3)
+    assert got[:, 0].std() < 0.5 * noisy[:, 0].std()
+    assert got.mean(axis=0) == pytest.approx(noisy.mean(axis=0), rel=0.02)
+
+
+def test_bounce_smoothing_stops_where_what_is_seen_is_close():
+    pos, edges = _grid(10)
+    near = np.full(len(pos), 5.0)  # reach 0.1 × 5 = half a spacing: no neighbour in it
+    noisy = np.random.default_rng(1).random((len(pos), 3))
+    np.testing.assert_array_equal(smooth_indirect(noisy, near, pos, edges, 0.1, 4), noisy)
+
+
+def test_the_job_runs_the_correction_unless_tuned_off():
+    from radiosity_addon.core.job import BakeJob
+
+    quads = [([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], "white", 1)]
+    sc = assemble(quads, {"white": ((RHO,) * 3, (0, 0, 0))})
+    sc.lights = [PointLight(np.array([0.13, 0.07, 0.1]), np.ones(3))]
+    fast = BakeSettings(max_element_size=0.25, refinement_passes=0, gather_rays=16,
+                        light_samples=16)
+    shifts = []
+    for tuning in (Tuning(), Tuning(element_correction=False)):
+        job = BakeJob(sc, fast, tuning=tuning)
+        while not job.step(1.0):
+            pass
+        shifts.append(np.abs(job.light.shift).sum())
+        assert (job.stats.get("corrected_elements", 0) > 0) == tuning.element_correction
+    assert shifts[0] > 0 and shifts[1] == 0
