@@ -268,10 +268,10 @@ def check_options(ns) -> None:
                          f"collection; it contradicts --scope {ns.scope}")
     if ns.attribute_name is not None:
         from ..core.errors import BakeInputError
-        from .attributes import _check_name
+        from .attributes import check_name
 
         try:
-            _check_name(ns.attribute_name.strip())
+            check_name(ns.attribute_name.strip())
         except BakeInputError as exc:
             raise UsageError(f"{NAME}: error: --attribute-name: {exc}") from None
 

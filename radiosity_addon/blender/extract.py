@@ -19,9 +19,11 @@ import numpy as np
 
 from ..core.errors import BakeInputError
 from ..core.scene import SceneInput
-from .lights import convert_light, world_light
+from .lights import convert_light
 from .materials import material_response
+from .report import COPY, GEOMETRY, MATERIAL, SHARED, SKIPPED, BakeWarning, warn
 from .scope import MESH_TYPES
+from .world import world_light
 
 # Per-object switches: ``obj.radiosity.<attr>`` (PropertyGroup, if the UI registers one)
 # wins over the ID property ``obj["radiosity_<attr>"]``; both default to the value here.
@@ -139,7 +141,7 @@ class Extraction:
 
     scene: SceneInput
     targets: list[Target]
-    warnings: list[str] = field(default_factory=list)
+    warnings: list[BakeWarning] = field(default_factory=list)
     tri_target: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def receiving_targets(self) -> list[Target]:
@@ -214,7 +216,7 @@ def _same_topology(orig_mesh, data: _MeshData) -> bool:
     return bool(np.array_equal(lv, data.loop_verts))
 
 
-def _is_read_only(idblock) -> bool:
+def is_read_only(idblock) -> bool:
     return idblock.library is not None or getattr(idblock, "override_library", None) is not None
 
 
@@ -233,7 +235,7 @@ class _Builder:
         self.mat_index: dict = {}
         self.reflectance: list[np.ndarray] = []
         self.emission: list[np.ndarray] = []
-        self.warnings: list[str] = []
+        self.warnings: list[BakeWarning] = []
         self.target_data: list[tuple] = []  # (source object, original mesh, _MeshData)
 
     def material(self, mat) -> int:
@@ -242,7 +244,7 @@ class _Builder:
         if idx is None:
             refl, em, note = material_response(None if mat is None else mat.original)
             if note:
-                self.warnings.append(note)
+                warn(self.warnings, MATERIAL, "" if mat is None else mat.original.name, note)
             idx = len(self.reflectance)
             self.mat_index[key] = idx
             self.reflectance.append(refl)
@@ -348,7 +350,7 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
 
         if data is None or len(data.tri_verts) == 0:
             if label not in seen_names:
-                b.warnings.append(f"Object '{label}' has no faces and was skipped")
+                warn(b.warnings, SKIPPED, label, f"Object '{label}' has no faces and was skipped")
             seen_names.add(label)
             continue
         if not (np.all(np.isfinite(matrix)) and np.all(np.isfinite(data.co))):
@@ -372,7 +374,8 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         if not np.all(np.isfinite(cross)):
             raise BakeInputError(f"Object '{label}' has triangles too large to compute")
         if not np.any(keep):
-            b.warnings.append(f"Object '{label}' has only zero-area faces and was skipped")
+            warn(b.warnings, SKIPPED, label,
+                 f"Object '{label}' has only zero-area faces and was skipped")
             continue
         tv, tl = tv[keep], tl[keep]
         nt = len(tv)
@@ -408,7 +411,8 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
             q = world[tv] - world.mean(axis=0)
             volume = np.einsum("ij,ij->i", q[:, 0], np.cross(q[:, 1], q[:, 2])).sum() / 6.0
             if volume < -1e-6 * float(np.ptp(world, axis=0).max()) ** 3:
-                b.warnings.append(
+                warn(
+                    b.warnings, GEOMETRY, label,
                     f"Object '{label}' is closed with its normals pointing inward: only its "
                     "inside takes part (right for a room; for a solid object recalculate the "
                     "normals outside, or make it Two-Sided)")
@@ -484,7 +488,7 @@ def _assign_write_modes(b: _Builder) -> None:
             reason = "it is an instance"
         elif orig_mesh is None:
             reason = f"it is a {src_obj.type.lower()} object, not a mesh"
-        elif _is_read_only(orig_mesh) or _is_read_only(src_obj):
+        elif is_read_only(orig_mesh) or is_read_only(src_obj):
             reason = "its mesh is linked from a library (read-only)"
         elif not _same_topology(orig_mesh, data):
             reason = "its modifiers change the topology"
@@ -502,11 +506,12 @@ def _assign_write_modes(b: _Builder) -> None:
         orig_mesh = b.target_data[idx[0]][1]
         users = orig_mesh.users - int(orig_mesh.use_fake_user)
         if users > len(idx):
-            b.warnings.append(f"Mesh '{mesh_key[0]}' is also used by objects outside the bake; "
-                              "they will show this bake too")
+            warn(b.warnings, SHARED, mesh_key[0],
+                 f"Mesh '{mesh_key[0]}' is also used by objects outside the bake; "
+                 "they will show this bake too")
     copies = [t for t in b.targets if t.needs_copy]
     if copies:
         shown = ", ".join(f"{t.label} ({t.copy_reason})" for t in copies[:5])
         more = f" and {len(copies) - 5} more" if len(copies) > 5 else ""
-        b.warnings.append(f"{len(copies)} occurrence(s) need baked copies: {shown}{more}")
+        warn(b.warnings, COPY, "", f"{len(copies)} occurrence(s) need baked copies: {shown}{more}")
     b.target_data.clear()

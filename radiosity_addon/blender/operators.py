@@ -11,7 +11,7 @@ from ..core.errors import BakeCancelled, BakeInputError
 from . import viewport
 from .pacing import Pacing
 from .properties import addon_preferences
-from .session import BakeSession, _EditModeGuard
+from .session import BakeSession, EditModeGuard
 
 STEP_BUDGET = 0.08  # seconds of solver work per timer tick, at least (see pacing.Pacing)
 TIMER_INTERVAL = 0.1
@@ -223,17 +223,17 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from . import attributes, scope
+        from . import copies, scope
 
         props = context.scene.radiosity
         name = props.attribute_name.strip() or "RadiosityBake"
-        guard = _EditModeGuard(context.view_layer)
+        guard = EditModeGuard(context.view_layer)
         try:
             objects = scope.collect_objects(
                 context.scene, context.view_layer, props.scope, collection=props.collection
             )
             guard.leave()
-            removed = attributes.clear_bake(objects, name)
+            removed = copies.clear_bake(objects, name)
             coll = bpy.data.collections.get(props.copies_collection.strip())
             if (removed and coll is not None and coll.library is None and not coll.objects
                     and not coll.children):

@@ -3,7 +3,7 @@ and the command line.
 
 Life cycle::
 
-    session = BakeSession.from_scene(scene, view_layer)   # or BakeSession(scene, ...)
+    session = BakeSession.from_context(context)   # or BakeSession(scene, view_layer)
     session.start()              # snapshot, leave Edit Mode, extraction, BakeJob
     while not session.step(0.08):
         session.update_preview()  # temporary attribute "<name>_preview", Solid view
@@ -18,7 +18,6 @@ arrive as :class:`core.errors.BakeInputError` whose message is meant for an arti
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass, field
 
@@ -26,7 +25,7 @@ import bpy
 
 from ..core.errors import BakeCancelled, BakeInputError
 from ..core.settings import BakeSettings
-from . import properties, viewport
+from . import attributes, copies, extract, properties, report, scope, viewport
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
@@ -74,14 +73,26 @@ class BakeOptions:
 
 @dataclass
 class BakeSummary:
+    """What a finished bake did, for the report, the command line and scripts."""
+
     objects: int
     elements: int
     shots: int
     seconds: float
     output_mode: str
     attribute_name: str
-    written: list = field(default_factory=list)
-    warnings: list = field(default_factory=list)
+    written: list = field(default_factory=list)  # meshes written in place, copies made
+    warnings: list = field(default_factory=list)  # report.BakeWarning items
+    stats: dict = field(default_factory=dict)  # the core's figures (rays, stage seconds)
+
+    def as_dict(self) -> dict:
+        """Plain data (JSON-ready): the summary, its warnings as items, the core's stats."""
+        out = {k: getattr(self, k) for k in ("objects", "elements", "shots", "seconds",
+                                             "output_mode", "attribute_name", "written")}
+        out["warnings"] = [w.as_dict() for w in self.warnings]
+        out["stats"] = {k: v for k, v in self.stats.items()
+                        if isinstance(v, (int, float, str, bool))}
+        return out
 
     def message(self) -> str:
         where = (
@@ -99,118 +110,71 @@ class BakeSummary:
         return text
 
 
-def _blender():
-    """The Blender-side modules of the other half of the layer, imported late so this
-    module stays importable while they are being written."""
-    from . import attributes, extract, scope
+@dataclass(frozen=True)
+class OutputPlan:
+    """Where a bake's result goes, decided once from the extraction and the options."""
 
-    return scope, extract, attributes
+    in_place: tuple  # original meshes that hold the result (or, while baking, the preview)
+    copies: bool  # some occurrences (all, with Output: Baked Copies) get baked copies
+    copies_only_where_needed: bool  # Output: Color Attribute, with some copies needed
 
-
-def _receiving_targets(extraction) -> list:
-    fn = getattr(extraction, "receiving_targets", None)
-    if fn is not None:
-        return list(fn())
-    return [t for t in extraction.targets if getattr(t, "receives", True)]
-
-
-def _resolve(value):
-    """Target fields may be ID references or resolver methods (``Target.object()``)."""
-    return value() if callable(value) else value
+    @classmethod
+    def of(cls, extraction, options: BakeOptions) -> OutputPlan:
+        receiving = extraction.receiving_targets()
+        needed = any(t.needs_copy for t in receiving)
+        meshes = []
+        for t in receiving:
+            mesh = None if t.needs_copy else t.mesh()
+            if mesh is not None and mesh not in meshes:
+                meshes.append(mesh)
+        all_copies = options.output_mode == "COPIES"
+        return cls(tuple(meshes), all_copies or needed, needed and not all_copies)
 
 
 def _target_objects(extraction) -> list:
-    """Objects that receive the bake, from an Extraction."""
+    """Objects that receive the bake."""
     out = []
-    for t in _receiving_targets(extraction):
-        obj = t if isinstance(t, bpy.types.Object) else _resolve(getattr(t, "object", None))
+    for t in extraction.receiving_targets():
+        obj = t.object()
         if obj is not None and obj not in out:
             out.append(obj)
     return out
 
 
-def _target_meshes(extraction) -> list:
-    """Original meshes a bake may write into (targets stored in place)."""
-    meshes = []
-    for t in _receiving_targets(extraction):
-        if isinstance(t, bpy.types.Object):
-            mesh = t.data if t.type == "MESH" else None
-        elif getattr(t, "needs_copy", False):
-            continue
-        else:
-            mesh = _resolve(getattr(t, "mesh", None))
-            if mesh is None:
-                obj = _resolve(getattr(t, "object", None))
-                mesh = obj.data if obj is not None and obj.type == "MESH" else None
-        if mesh is not None and mesh not in meshes:
-            meshes.append(mesh)
-    return meshes
-
-
-def _check_name_is_free(extraction, opts, attributes) -> None:
+def _check_name_is_free(plan: OutputPlan, opts: BakeOptions) -> None:
     """Refuse, before solving, an output name that a mesh already uses for something that
     is not a colour (``position``, a UV map, a weight...), or that Blender reserves on the
     baked copies."""
     name = opts.attribute_name
-    copies = opts.output_mode == "COPIES" or any(
-        t.receives and getattr(t, "needs_copy", False) for t in extraction.targets)
-    if copies and name in attributes.COPY_BUILTIN_NAMES:
+    if plan.copies and name in copies.COPY_BUILTIN_NAMES:
         raise BakeInputError(f"'{name}' is an attribute Blender keeps on every mesh; choose "
                              "another attribute name")
     if opts.output_mode == "COPIES":
         return
-    for mesh in _target_meshes(extraction):
+    for mesh in plan.in_place:
         old = mesh.attributes.get(name)
         if old is not None and old.data_type not in attributes.COLOR_TYPES:
             raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
                                  f"'{name}' ({old.data_type}); choose another attribute name")
 
 
-def _check_occluders(scene) -> None:
-    """The core builds its light solution from the faces that cast shadows and fails
-    (ValueError) when there are none: say why instead."""
-    from ..core.scene import SceneInput
-
-    flags = scene.tri_flags
-    if flags is not None and len(flags) and not (flags & SceneInput.OCCLUDER).any():
-        raise BakeInputError("Nothing to bake: no object casts shadows (Object ▸ Radiosity ▸ "
-                             "Casts Shadows, or Visibility ▸ Ray Visibility ▸ Shadow)")
-
-
-def _accepts(fn, name: str) -> bool:
-    try:
-        return name in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-def _tags():
-    from . import attributes
-
-    return (getattr(attributes, "COPY_TAG", "radiosity_bake_copy"),
-            getattr(attributes, "HIDDEN_TAG", "radiosity_hidden_by"),
-            getattr(attributes, "PREV_HIDE_TAG", "radiosity_prev_hide"),
-            getattr(attributes, "SOURCE_TAG", "radiosity_source"))
-
-
 def _is_copy(obj) -> bool:
-    return obj.get(_tags()[0]) is not None
+    return obj.get(copies.COPY_TAG) is not None
 
 
-class _HiddenOriginals:
+class HiddenOriginals:
     """Objects hidden by an earlier Baked Copies bake, made visible again for the
     duration of the extraction and hidden again right after (nothing else changes)."""
 
     def __init__(self, view_layer):
-        _copy_tag, hidden_tag, prev_tag, _source_tag = _tags()
         self.saved = []
         self.view_layer = view_layer
-        self.prev_tag = prev_tag
-        self.candidates = [o for o in view_layer.objects if o.get(hidden_tag) is not None]
+        self.candidates = [o for o in view_layer.objects
+                           if o.get(copies.HIDDEN_TAG) is not None]
 
     def show(self) -> None:
         for obj in self.candidates:
-            prev = obj.get(self.prev_tag)
+            prev = obj.get(copies.PREV_HIDE_TAG)
             want = (bool(prev[0]), bool(prev[1])) if prev is not None and len(prev) == 2 else (
                 False, False)
             now = (obj.hide_viewport, obj.hide_render)
@@ -232,7 +196,7 @@ class _HiddenOriginals:
         self.view_layer.update()
 
 
-class _EditModeGuard:
+class EditModeGuard:
     """Leaves Edit Mode for the bake (edit data is flushed to the meshes) and goes back
     into it with the same objects, active object and selection afterwards."""
 
@@ -316,53 +280,45 @@ class BakeSession:
 
         if self.state != "NEW":
             raise RuntimeError("a BakeSession can only be started once")
-        scope_mod, extract_mod, attributes = _blender()
         opts = self.options
         if opts.scope == "COLLECTION" and opts.collection is None:
             raise BakeInputError("Choose a collection to bake, or change Bake to Visible")
-        attributes._check_name(opts.attribute_name)  # before a long solve, not after it
+        attributes.check_name(opts.attribute_name)  # before a long solve, not after it
         self._started_at = time.perf_counter()
-        self._edit = _EditModeGuard(self.view_layer)
-        hidden = _HiddenOriginals(self.view_layer)
+        self._edit = EditModeGuard(self.view_layer)
+        hidden = HiddenOriginals(self.view_layer)
         try:
             # Originals that an earlier "Baked Copies" bake hid are the real scene: show
             # them to the collection and extraction for a moment, and leave every baked
             # copy out of the light simulation.
             hidden.show()
-            objects, receivers = self._collect(scope_mod)
+            objects, receivers = self._collect()
             if not receivers:
                 raise BakeInputError(self._nothing_to_bake())
-            extract_mod.flush_edit_mode(objects)
+            extract.flush_edit_mode(objects)
             self._edit.leave()
             depsgraph = self.view_layer.depsgraph
             depsgraph.update()
-            kwargs = {}
-            if receivers is not objects and _accepts(extract_mod.extract_scene, "receivers"):
-                kwargs["receivers"] = receivers
-            elif receivers is not objects:
-                objects = receivers  # older extractor: the scope is the whole scene
-            extraction = extract_mod.extract_scene(
-                depsgraph, objects,
+            extraction = extract.extract_scene(
+                depsgraph, objects, receivers=receivers,
                 include_lights=opts.include_lights, include_world=opts.include_world,
-                **kwargs,
             )
             hidden.restore()
             targets = _target_objects(extraction)
             if not targets:
                 raise BakeInputError(self._nothing_to_bake())
-            _check_name_is_free(extraction, opts, attributes)
-            _check_occluders(extraction.scene)
-            copies = opts.output_mode == "COPIES" or any(
-                t.receives and getattr(t, "needs_copy", False) for t in extraction.targets)
+            plan = OutputPlan.of(extraction, opts)
+            _check_name_is_free(plan, opts)
             # baked copies show the refined mesh's vertices: gather there as well
-            job = BakeJob(extraction.scene, self.settings, element_output=copies)
+            job = BakeJob(extraction.scene, self.settings, element_output=plan.copies)
         except BaseException:
             hidden.restore()
             self._edit.restore()
             raise
         self.extraction = extraction
         self.targets = targets
-        self.meshes = _target_meshes(extraction)
+        self.plan = plan
+        self.meshes = list(plan.in_place)
         self._attr_states = {m.name: viewport.MeshAttributeState.take(m) for m in self.meshes}
         self.preview_name = self._free_preview_name()
         if self.show_in_viewport:
@@ -379,8 +335,7 @@ class BakeSession:
 
     @property
     def progress(self):
-        p = self.job.progress if self.job is not None else None
-        return p() if callable(p) else p
+        return self.job.progress if self.job is not None else None
 
     @property
     def elapsed(self) -> float:
@@ -399,7 +354,6 @@ class BakeSession:
     def update_preview(self) -> None:
         """Write the partial solution into the temporary preview attribute and show it."""
         self._require("RUNNING")
-        _scope, _extract, attributes = _blender()
         corners = self.job.preview_corners()
         attributes.write_corner_colors(
             self.extraction, corners, name=self.preview_name, data_type="FLOAT_COLOR",
@@ -440,27 +394,31 @@ class BakeSession:
     def finish(self) -> BakeSummary:
         """Write the final result (attribute or baked copies) and show it."""
         self._require("RUNNING")
-        _scope, _extract, attributes = _blender()
         opts = self.options
         name = opts.attribute_name
-        warnings = list(getattr(self.extraction, "warnings", []) or [])
+        warnings = list(self.extraction.warnings)
         backups = []  # attributes the new bake replaced, kept until everything is written
         try:
             result = self.job.result()
+            if result.stats.get("ray_engine") not in (None, "embree"):
+                report.warn(warnings, report.ENGINE, "",
+                            "Embree (embreex) is not available: rays were cast by Blender's "
+                            "BVH one at a time, many times slower; install the extension "
+                            "from its zip for this platform")
             self._remove_preview()
             for mesh in self.meshes:
                 self._attr_states[mesh.name].restore(mesh)
             if opts.output_mode == "COPIES":
-                copies = attributes.write_baked_copies(
+                made = copies.write_baked_copies(
                     self.extraction, result, name=name,
                     collection_name=opts.copies_collection, exposure=opts.exposure_factor,
                     scene=self.scene, warnings=warnings,
                 )
-                written = [o.name for o in copies]
+                written = [o.name for o in made]
             else:
                 # Copies of an earlier Baked Copies bake of these objects go: the
                 # attribute on the originals replaces them (and they are shown again).
-                copy_tag, _hidden, _prev, source_tag = _tags()
+                copy_tag, source_tag = copies.COPY_TAG, copies.SOURCE_TAG
                 sources = {t.name for t in self.targets}
                 old = [o.name for o in bpy.data.objects
                        if o.get(copy_tag) == name and o.get(source_tag) in sources]
@@ -471,30 +429,29 @@ class BakeSession:
                     warnings=in_place_warnings, backups=backups,
                 ))
                 # Instances, topology-changing modifiers, shared meshes: baked copies.
-                copies = []
-                if any(t.receives and getattr(t, "needs_copy", False)
-                       for t in self.extraction.targets):
-                    copies = attributes.write_baked_copies(
+                made = []
+                if self.plan.copies_only_where_needed:
+                    made = copies.write_baked_copies(
                         self.extraction, result, name=name,
                         collection_name=opts.copies_collection,
                         exposure=opts.exposure_factor, only_needs_copy=True,
                         scene=self.scene, warnings=warnings,
                     )
-                    in_place_warnings = [w for w in in_place_warnings
-                                         if "needs a baked copy" not in w]
-                    written += [o.name for o in copies]
+                    # they are made: what the in-place writer said of them no longer holds
+                    in_place_warnings = [w for w in in_place_warnings if w.kind != report.COPY]
+                    written += [o.name for o in made]
                 warnings += in_place_warnings
                 # (by name: making the new copies may already have replaced some)
                 old = [o for o in map(bpy.data.objects.get, old)
-                       if o is not None and o.get(copy_tag) == name and o not in copies]
+                       if o is not None and o.get(copy_tag) == name and o not in made]
                 if old:
-                    attributes.clear_bake(old, name)
+                    copies.clear_bake(old, name)
                 for mesh in self.meshes:
                     if mesh.color_attributes.get(name) is not None:
                         viewport.set_active_color(mesh, name)
                         mesh.update()
-            if copies and opts.preview_material:
-                viewport.assign_preview_material(copies, name)
+            if made and opts.preview_material:
+                viewport.assign_preview_material(made, name)
         except BaseException:
             try:
                 attributes.rollback_backups(backups, name)
@@ -519,6 +476,7 @@ class BakeSession:
             attribute_name=opts.attribute_name,
             written=written,
             warnings=warnings,
+            stats=dict(result.stats),
         )
 
     def run(self, progress_callback=None, budget_seconds: float = 0.25) -> BakeSummary:
@@ -554,28 +512,27 @@ class BakeSession:
         return ("Nothing to bake: no visible, renderable mesh receives the bake (check "
                 "Receives Bake in Object ▸ Radiosity)")
 
-    def _collect(self, scope_mod):
+    def _collect(self):
         """(objects in the light simulation, objects that receive the bake). Selected and
         Collection scopes bake only those objects, but in the light of the whole visible
         scene: the rest still casts shadows and bounces light. Baked copies are never
         part of a bake (their originals are)."""
         opts = self.options
-        receivers = [o for o in scope_mod.collect_objects(
+        receivers = [o for o in scope.collect_objects(
             self.scene, self.view_layer, opts.scope, collection=opts.collection
         ) if not _is_copy(o)]
         if opts.scope == "VISIBLE":
             return receivers, receivers
-        objects = [o for o in scope_mod.collect_objects(self.scene, self.view_layer, "VISIBLE")
+        objects = [o for o in scope.collect_objects(self.scene, self.view_layer, "VISIBLE")
                    if not _is_copy(o)]
         seen = {o.session_uid for o in objects}
         objects += [o for o in receivers if o.session_uid not in seen]
         return objects, receivers
 
     def _close_job(self) -> None:
-        close = getattr(self.job, "close", None)
-        if close is not None:
+        if self.job is not None:
             try:
-                close()
+                self.job.close()
             except Exception:  # noqa: BLE001 - releasing ray-tracing memory only
                 pass
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from .materials import enable_nodes
+from .node_trees import enable_nodes
 
 PREVIEW_MATERIAL_PREFIX = "RadiosityBake Preview"
 
@@ -98,17 +98,14 @@ def show_attribute(context=None, *, include_saved_screens=False) -> None:
 
 
 def set_active_color(mesh, name: str, *, render: bool = True) -> bool:
-    """Make ``name`` the active (and, with ``render``, the render) color attribute."""
-    attrs = mesh.color_attributes
-    attr = attrs.get(name)
-    if attr is None:
+    """Make ``name`` the active (shown) and, with ``render``, the default (render) colour
+    attribute; False if the mesh has no colour attribute of that name."""
+    colors = mesh.color_attributes
+    if colors.get(name) is None:
         return False
-    attrs.active_color = attr
+    colors.active_color_name = name
     if render:
-        for i, a in enumerate(attrs):
-            if a.name == name:
-                attrs.render_color_index = i
-                break
+        colors.default_color_name = name
     return True
 
 

@@ -93,7 +93,7 @@ def pixel_samples_batch(
     return dirs, ff
 
 
-POOL_CUBES = 16  # cubes per pool (built once per process: ≈ 25 ms for every level)
+POOL_CUBES = 16  # cubes per pool, built once per process for every level
 POOL_MAX_RAYS = 8192  # bigger cubes are jittered afresh
 
 

@@ -153,8 +153,9 @@ def prepare(
         raise BakeInputError("Nothing to bake: every face has zero area")
     if not (valid & (flags & SceneInput.OCCLUDER > 0)).any():
         raise BakeInputError(
-            "No surface casts shadows or receives light: enable 'Casts Shadows' on at "
-            "least one object"
+            "No surface casts shadows or receives light: let at least one object cast "
+            "shadows (Object ▸ Radiosity ▸ Casts Shadows, and Visibility ▸ Ray Visibility "
+            "▸ Shadow)"
         )
     h = st.max_element_size / scale if st.max_element_size > 0 else 1.0 / 20
     h_patch = st.max_patch_size / scale if st.max_patch_size > 0 else 4 * h

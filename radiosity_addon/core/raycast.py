@@ -67,7 +67,7 @@ class EmbreeEngine(RayEngine):
 
         self._scene = rtcore_scene.EmbreeScene()
         if indexed is not None:  # shared vertices: embreex copies them one by one, so
-            # fewer of them build faster (17 vs 31 ms on 29.5k triangles)
+            # fewer of them build faster
             vertices, tris = indexed
             TriangleMesh(
                 self._scene,
@@ -120,8 +120,8 @@ class EmbreeEngine(RayEngine):
         return Hits(prim, t, u, v)
 
     def first_hit(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        # Embree's ids-only query: 15 % faster than the full hit record (shooting needs
-        # no more than the triangle)
+        # Embree's ids-only query: cheaper than the full hit record, and shooting needs
+        # no more than the triangle
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)

@@ -12,8 +12,7 @@ class BakeSettings:
     """What an artist can tune. Sizes are in scene units; 0 means "choose from the scene"."""
 
     # top face R×R pixels, sides R×R/2; one ray per pixel. 128, not 64: the bounce light
-    # is only as clean as the shots that carry it (window room 4.5 → 3.4 % error, dense
-    # Cornell box 1.05 → 0.87 %, each for 3 % more time; Cornell box 0.99 → 0.89 % for 27 %)
+    # is only as clean as the shots that carry it (figures in bench/README.md)
     hemicube_resolution: int = 128
     max_element_size: float = 0.0  # longest element edge; 0 = scene diagonal / 20
     max_patch_size: float = 0.0  # shooter size; 0 = 4 × element size
@@ -21,19 +20,16 @@ class BakeSettings:
     adaptive_threshold: float = 0.15  # relative jump between neighbours that splits them
     refinement_passes: int = 1  # solve → subdivide → re-solve rounds (0 = off)
     element_budget: int = 200_000  # most elements the mesh may grow to
-    # stop when unshot power < this × the power first put in; 1e-3 left the window room
-    # 1.4 % dark (its sunlit outside holds most of that power and is shot out first)
+    # stop when unshot power < this × the power first put in; lower than 1e-3 because a
+    # sunlit outside can hold most of that power and is shot out first
     convergence: float = 1e-4
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
     # shadow rays per output point and emitter group. 1024, not 512: the direct light's
-    # noise is most of the error, and shadow rays are the bake's cheapest (Cornell box:
-    # 1.62 → 1.29 % for 5 % more time; dense box 1.50 → 1.25 % for 23 %)
+    # noise is most of the error, and shadow rays are the bake's cheapest
     light_samples: int = 1024
     # final-gather rays per output point (indirect light). 1024, not 512: less noise in
-    # the bounce light everywhere (window room 5.4 → 4.5 % error, Cornell box 1.17 →
-    # 0.99 %), for time that leaves the speed-up over Cycles at equal error the same or
-    # better (their per-point set-up is shared by twice the rays)
+    # the bounce light, and a better speed-up over Cycles at equal error
     gather_rays: int = 1024
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees

@@ -33,7 +33,7 @@ from test_operators import (  # noqa: E402  (shared scene helpers)
 )
 
 import radiosity_addon  # noqa: E402
-from radiosity_addon.blender.materials import enable_nodes  # noqa: E402
+from radiosity_addon.blender.node_trees import enable_nodes  # noqa: E402
 from radiosity_addon.core.errors import BakeInputError  # noqa: E402
 from radiosity_addon.core.job import BakeJob  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
@@ -818,7 +818,7 @@ def test_exception_inside_the_solve_is_reported_and_changes_nothing(k, mode, mon
 def test_failure_while_writing_the_result_changes_nothing(mode, fail_at, monkeypatch):
     """The attribute on Floor and the copy of its linked duplicate are written one after the
     other: when the copy fails, Floor's old bake must come back."""
-    from radiosity_addon.blender import attributes
+    from radiosity_addon.blender import copies
 
     scene, floor = _scene_with_history()
     scene.radiosity.output_mode = mode
@@ -826,7 +826,7 @@ def test_failure_while_writing_the_result_changes_nothing(mode, fail_at, monkeyp
     twin.name = "Twin"
     twin.location = (5, 0, 0)
     scene.collection.objects.link(twin)
-    real = attributes._build_mesh
+    real = copies._build_mesh
     built = []
 
     def flaky(*args, **kwargs):
@@ -835,7 +835,7 @@ def test_failure_while_writing_the_result_changes_nothing(mode, fail_at, monkeyp
             raise RuntimeError("out of memory while building")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(attributes, "_build_mesh", flaky)
+    monkeypatch.setattr(copies, "_build_mesh", flaky)
     before = scene_state()
     bake_fails("out of memory while building")
     assert_scene_same(before, scene_state())

@@ -14,13 +14,15 @@ bpy = pytest.importorskip("bpy")
 bmesh = pytest.importorskip("bmesh")
 
 from radiosity_addon.blender import attributes, scope  # noqa: E402
-from radiosity_addon.blender.attributes import (  # noqa: E402
+from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
+from radiosity_addon.blender.copies import (  # noqa: E402
+    COPY_TAG,
+    HIDDEN_TAG,
     clear_bake,
     write_baked_copies,
-    write_corner_colors,
 )
 from radiosity_addon.blender.extract import extract_scene  # noqa: E402
-from radiosity_addon.blender.materials import linear_to_srgb, srgb_to_linear  # noqa: E402
+from radiosity_addon.blender.images import linear_to_srgb, srgb_to_linear  # noqa: E402
 from radiosity_addon.core.errors import BakeInputError  # noqa: E402
 
 
@@ -247,7 +249,7 @@ def test_shared_mesh_written_once_and_copies_skipped():
     names = write_corner_colors(ex, fake_corners(ex), name="RB", warnings=warnings)
     assert names == ["A"]  # B shares A's mesh, S needs a copy
     assert "RB" not in s.data.attributes
-    assert sum("needs a baked copy" in w for w in warnings) == 2
+    assert sum("needs a baked copy" in w.text for w in warnings) == 2
     # A's occurrence (not B's) is what the mesh holds.
     np.testing.assert_allclose(read(a.data, "RB")[:, :3], f(loop_world_positions(a)), atol=1e-6)
 
@@ -269,7 +271,7 @@ def test_library_mesh_is_not_written(tmp_path):
     assert write_corner_colors(ex, fake_corners(ex), name="RB", warnings=warnings) == []
     assert "RB" not in obj.data.attributes and warnings
     copies = write_baked_copies(ex, _identity_result(ex), name="RB", warnings=warnings)
-    assert len(copies) == 1 and any("cannot be hidden" in w for w in warnings)
+    assert len(copies) == 1 and any("cannot be hidden" in w.text for w in warnings)
 
 
 def test_edit_mode_write_survives_leaving_edit_mode():
@@ -354,14 +356,14 @@ def test_baked_copies_for_objects_that_need_them_and_clear():
     assert cube.hide_viewport and cube.hide_render and not plane.hide_viewport
     # Baking again replaces the copy instead of adding one.
     again = write_baked_copies(ex, res, name="RB", only_needs_copy=True)
-    assert len([o for o in bpy.data.objects if o.get(attributes.COPY_TAG) == "RB"]) == 1
+    assert len([o for o in bpy.data.objects if o.get(COPY_TAG) == "RB"]) == 1
     assert again[0].name in bpy.data.objects
     # Clearing removes the copy, shows the cube again and removes the plane's attribute.
     assert clear_bake([plane, again[0]], "RB") == 2
     assert not cube.hide_viewport and not cube.hide_render
     assert "RB" not in plane.data.attributes
-    assert not [o for o in bpy.data.objects if o.get(attributes.COPY_TAG)]
-    assert attributes.HIDDEN_TAG not in cube
+    assert not [o for o in bpy.data.objects if o.get(COPY_TAG)]
+    assert HIDDEN_TAG not in cube
 
 
 def test_copies_of_instances_hide_the_instancer_and_keep_prior_visibility():
@@ -395,7 +397,7 @@ def test_write_copies_validates_result():
     bad = SimpleNamespace(**{**vars(res), "element_vertices": res.element_vertices * np.nan})
     with pytest.raises(BakeInputError):
         write_baked_copies(ex, bad, name="RB")
-    assert not [o for o in bpy.data.objects if o.get(attributes.COPY_TAG)]
+    assert not [o for o in bpy.data.objects if o.get(COPY_TAG)]
 
 
 def test_clear_bake_everything():

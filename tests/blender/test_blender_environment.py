@@ -18,8 +18,8 @@ from blender_helpers import (  # noqa: E402
     physical_sky_type,
 )
 
-from radiosity_addon.blender import lights  # noqa: E402
 from radiosity_addon.blender.attributes import write_corner_colors  # noqa: E402
+from radiosity_addon.blender.world import ENVIRONMENT_MAX_PIXELS  # noqa: E402
 from radiosity_addon.core.environment import EnvironmentMap  # noqa: E402
 from radiosity_addon.core.job import bake  # noqa: E402
 from radiosity_addon.core.scene import SunLight  # noqa: E402
@@ -121,7 +121,7 @@ def test_extraction_keeps_the_image_pixels_times_strength():
     assert env is not None and np.all(ex.scene.sky == 0)
     np.testing.assert_allclose(env.radiance, 2.5 * pixels, rtol=1e-6)
     np.testing.assert_array_equal(env.rotation, np.eye(3))
-    assert not [w for w in ex.warnings if "World" in w]
+    assert not [w for w in ex.warnings if "World" in w.text]
 
 
 def test_cube_faces_match_the_closed_form_and_cycles():
@@ -166,7 +166,7 @@ def test_a_big_unsaved_image_is_read_whole_and_averaged_down():
     _world_with_image(pixels)
     _cube()
     env = _extract().scene.environment
-    assert env.radiance.shape[0] * env.radiance.shape[1] <= lights.ENVIRONMENT_MAX_PIXELS
+    assert env.radiance.shape[0] * env.radiance.shape[1] <= ENVIRONMENT_MAX_PIXELS
     full = EnvironmentMap(pixels)
     np.testing.assert_allclose(env.mean(), full.mean(), rtol=0.01)
 
@@ -216,7 +216,7 @@ def test_mirror_ball_is_rendered_and_matches_cycles():
     bpy.context.scene.world.node_tree.nodes["Environment Texture"].projection = "MIRROR_BALL"
     cube = _cube()
     ex = _extract()
-    assert ex.scene.environment is not None and any("Cycles render" in w for w in ex.warnings)
+    assert ex.scene.environment is not None and any("Cycles render" in w.text for w in ex.warnings)
     _faces_match_cycles(cube)
 
 
@@ -225,7 +225,7 @@ def test_mapping_with_a_location_is_rendered_and_matches_cycles():
     nodes = bpy.context.scene.world.node_tree.nodes
     nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.5)
     cube = _cube()
-    assert any("Mapping node" in w for w in _extract().warnings)
+    assert any("Mapping node" in w.text for w in _extract().warnings)
     _faces_match_cycles(cube)
 
 
@@ -264,9 +264,9 @@ def test_muted_nodes_are_read_as_cycles_reads_them():
     cube = _cube()
     ex = _extract()
     np.testing.assert_array_equal(ex.scene.environment.rotation, np.eye(3))
-    assert not [w for w in ex.warnings if "World" in w]
+    assert not [w for w in ex.warnings if "World" in w.text]
     nodes["Environment Texture"].mute = True  # whatever Cycles makes of that: rendered
-    assert any("muted" in w for w in _extract().warnings)
+    assert any("muted" in w.text for w in _extract().warnings)
     _faces_match_cycles(cube)
 
 
@@ -329,7 +329,7 @@ def test_a_rendered_world_keeps_the_light_of_a_sun_and_of_a_wide_glow(radius_deg
         0.0, 0.0, 1e-5)
     _cube()
     ex = _extract()
-    assert any("Cycles render" in w for w in ex.warnings)
+    assert any("Cycles render" in w.text for w in ex.warnings)
     want = 4 * np.pi * EnvironmentMap(pixels).mean()
     np.testing.assert_allclose(_total_light(ex), want, rtol=0.03)
 
@@ -360,7 +360,7 @@ def test_light_path_is_read_as_a_diffuse_bounce():
     nt.links.new(mix.outputs["Result"], nt.nodes["Background"].inputs["Strength"])
     cube = _cube()
     ex = _extract()
-    assert any("Light Path" in w for w in ex.warnings)
+    assert any("Light Path" in w.text for w in ex.warnings)
     np.testing.assert_allclose(_total_light(ex), 5 * 4 * np.pi * EnvironmentMap(pixels).mean(),
                                rtol=0.02)
     _faces_match_cycles(cube)  # Cycles' bake sees diffuse rays too
@@ -375,4 +375,4 @@ def test_a_missing_image_falls_back_to_the_world_colour_not_magenta():
     ex = _extract()
     assert ex.scene.environment is None
     np.testing.assert_allclose(ex.scene.sky, [0.1, 0.2, 0.3], rtol=1e-6)
-    assert any("without pixels" in w for w in ex.warnings)
+    assert any("without pixels" in w.text for w in ex.warnings)

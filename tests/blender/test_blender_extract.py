@@ -12,7 +12,7 @@ bmesh = pytest.importorskip("bmesh")
 
 from mathutils import Matrix  # noqa: E402
 
-from radiosity_addon.blender import extract, materials, scope  # noqa: E402
+from radiosity_addon.blender import extract, images, materials, scope  # noqa: E402
 from radiosity_addon.blender.extract import extract_scene, flush_edit_mode  # noqa: E402
 from radiosity_addon.core.errors import BakeInputError  # noqa: E402
 from radiosity_addon.core.scene import SceneInput  # noqa: E402
@@ -82,7 +82,7 @@ def test_subsurf_cube_gives_evaluated_triangles_and_needs_copy():
     assert len(ex.scene.triangles) == 6 * 16 * 2
     (t,) = ex.targets
     assert t.needs_copy and "topology" in t.copy_reason
-    assert any("baked copies" in w for w in ex.warnings)
+    assert any("baked copies" in w.text for w in ex.warnings)
     cube.modifiers.clear()
     ex = _extract()
     assert len(ex.scene.triangles) == 12
@@ -240,7 +240,7 @@ def test_meshes_without_faces_are_skipped_with_warning():
     _mesh_object("Tri", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])
     ex = _extract()
     assert [t.object_name for t in ex.targets] == ["Tri"]
-    assert any("Dots" in w and "no faces" in w for w in ex.warnings)
+    assert any("Dots" in w.text and "no faces" in w.text for w in ex.warnings)
     bpy.data.objects.remove(bpy.data.objects["Tri"])
     with pytest.raises(BakeInputError, match="Nothing to bake"):
         _extract()
@@ -436,7 +436,7 @@ def test_image_texture_average_is_linear():
     refl, _em, note = materials.material_response(mat)
     px = np.array([[1.0, 0.5, 0.0], [0.0, 0.5, 1.0]])
     stored = np.round(px * 255) / 255  # byte image
-    expect = materials.srgb_to_linear(stored).mean(axis=0)
+    expect = images.srgb_to_linear(stored).mean(axis=0)
     np.testing.assert_allclose(refl, np.minimum(expect, materials.MAX_REFLECTANCE), atol=1e-4)
     assert refl[1] < 0.5  # the average of the linear values, not of the sRGB ones
 

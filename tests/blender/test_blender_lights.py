@@ -19,11 +19,12 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
 
 from radiosity_addon.blender import lights  # noqa: E402
-from radiosity_addon.blender.materials import (  # noqa: E402
+from radiosity_addon.blender.node_trees import (  # noqa: E402
     enable_nodes,
     nodes_always_on,
     uses_nodes,
 )
+from radiosity_addon.blender.world import world_light  # noqa: E402
 from radiosity_addon.core.scene import (  # noqa: E402
     AreaLight,
     PointLight,
@@ -275,13 +276,13 @@ def test_world_sky_is_background_color_times_strength():
 
 def test_world_without_nodes_and_none():
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    assert np.all(lights.world_light(None)[0] == 0)
+    assert np.all(world_light(None)[0] == 0)
     world = bpy.data.worlds.new("W")
     world.color = (0.1, 0.2, 0.3)
     if not uses_nodes(world):  # Blender < 5: a new world has no nodes and shows its colour
-        np.testing.assert_allclose(lights.world_light(world)[0], (0.1, 0.2, 0.3), rtol=1e-6)
+        np.testing.assert_allclose(world_light(world)[0], (0.1, 0.2, 0.3), rtol=1e-6)
     enable_nodes(world).nodes.clear()  # no output: Cycles renders black
-    assert np.all(lights.world_light(world)[0] == 0)
+    assert np.all(world_light(world)[0] == 0)
 
 
 def test_lights_that_do_not_light_are_dropped():
@@ -296,7 +297,7 @@ def test_lights_that_do_not_light_are_dropped():
     warnings = []
     neg = _add_light("SUN", energy=-1.0)
     assert lights.convert_light(neg, neg.data, neg.matrix_world, warnings) is None
-    assert any("negative" in w for w in warnings)
+    assert any("negative" in w.text for w in warnings)
     ex = _extract(plane)
     assert ex.scene.lights == []
 

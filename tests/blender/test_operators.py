@@ -592,3 +592,32 @@ def test_attribute_rebake_with_linked_duplicate_keeps_one_copy(addon):
         assert [o.get("radiosity_source") for o in copies] == ["Twin"]
         assert twin.hide_viewport and not floor.hide_viewport
         assert ATTR in floor.data.color_attributes
+
+
+def test_summary_carries_structured_warnings_and_stats(addon):
+    """The warnings reach scripts as items (kind, subject, text) and the core's figures
+    with them; a twin that shares the floor's mesh is baked as a copy without a leftover
+    'not written in place' warning."""
+    import json
+
+    from radiosity_addon.blender import report
+    from radiosity_addon.blender.session import BakeSession
+
+    scene, floor, _lamp = make_scene()
+    me = bpy.data.meshes.new("Dots")
+    me.from_pydata([(0, 0, 0), (1, 0, 0)], [], [])
+    scene.collection.objects.link(bpy.data.objects.new("Dots", me))
+    twin = floor.copy()
+    twin.name = "Twin"
+    twin.location = (5, 0, 0)
+    scene.collection.objects.link(twin)
+    summary = BakeSession.from_context(bpy.context).run()
+    kinds = sorted({w.kind for w in summary.warnings})
+    assert kinds == [report.COPY, report.SKIPPED], summary.warnings
+    (skipped,) = [w for w in summary.warnings if w.kind == report.SKIPPED]
+    assert skipped.subject == "Dots" and "no faces" in str(skipped)
+    assert not any("not written in place" in w.text for w in summary.warnings)
+    data = json.loads(json.dumps(summary.as_dict()))
+    assert {"kind": "skipped", "subject": "Dots", "text": skipped.text} in data["warnings"]
+    assert data["stats"]["rays"] > 0 and data["stats"]["elements"] == summary.elements
+    assert floor.data.name in data["written"] and f"Twin_{ATTR}" in data["written"]
