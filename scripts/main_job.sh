@@ -34,7 +34,7 @@ log "Blender: the bpy $BPY_VERSION module ($("$PY" -c 'import sys; print("Python
 BAKED="$OUT/${NAME}_baked.blend"
 t1=$SECONDS
 log "baking $IN -> $BAKED ${bake_opts[*]}"
-"$PY" -m radiosity_addon bake "$IN" -o "$BAKED" "${bake_opts[@]}"
+"$PY" -m radiosity_addon bake "$IN" -o "$BAKED" --allow-upgrade "${bake_opts[@]}"
 bake_s=$((SECONDS - t1))
 
 t2=$SECONDS

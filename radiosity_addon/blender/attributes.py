@@ -140,7 +140,8 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
     FLOAT_COLOR keeps linear values as they are.  BYTE_COLOR is written through the
     attribute's linear ``color`` property, so Blender stores the sRGB encoding and both
     types display alike (values clip to [0, 1]; lower ``exposure`` to fit).
-    The attribute becomes the active and the render colour.  Targets that need baked
+    The attribute becomes the active (shown) colour; the default (render) colour, which
+    materials and exporters read when they name none, stays the user's.  Targets that need baked
     copies, and library meshes, are skipped with a warning (in ``warnings``, default the
     extraction's); a mesh shared by several targets is written once.
 
@@ -220,7 +221,7 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
         elif backups is not None:
             backups.append((mesh, None))
         mesh.attributes[tmp].name = name
-        viewport.set_active_color(mesh, name)
+        viewport.set_active_color(mesh, name, render=False)  # the default stays the user's
         if not mesh.is_editmode:
             mesh.update()
     return [m.name for m in written]

@@ -18,6 +18,7 @@ half-written file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import os
@@ -112,9 +113,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     out.add_argument(
         "--overwrite", action="store_true",
-        help="allow writing over an input file (without --output: bake in place)",
+        help="allow writing over an input file (without --output: bake in place); the file "
+        "it replaces is kept as FILE.blend1, as Blender does",
+    )
+    out.add_argument(
+        "--allow-upgrade", action="store_true",
+        help="allow saving a file written by an older Blender in this Blender's newer "
+        "format, which the older one may not open (without it such a file is refused)",
     )
     out.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    out.add_argument(
+        "--json", action="store_true",
+        help="print the outcome as JSON on stdout (per file: output, summary, warnings as "
+        "items, the solver's figures); progress and messages go to stderr",
+    )
 
     what = parser.add_argument_group("what to bake")
     what.add_argument("--scene", metavar="NAME", help="scene to bake (default: the active one)")
@@ -179,6 +191,21 @@ def _err(message: str) -> None:
 def _out(message: str) -> None:
     sys.stdout.write(message + "\n")
     sys.stdout.flush()
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send everything written to stdout (ours and Blender's own C-level messages) to
+    stderr, so that stdout can carry one JSON document."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def check_blend_file(path: str) -> None:
@@ -324,8 +351,29 @@ def apply_overrides(props, ns) -> None:
             setattr(props, name, value)
 
 
+def check_file_version(path: str, allow_upgrade: bool) -> str | None:
+    """Refuse to save ``path`` (open now) in a newer format than the Blender that wrote it;
+    returns a warning when a newer Blender wrote it (this one may drop what it does not
+    know), else None."""
+    import bpy
+
+    written = tuple(bpy.data.version[:2])
+    running = tuple(bpy.app.version[:2])
+    old, new = ".".join(map(str, written)), ".".join(map(str, running))
+    if written < running and not allow_upgrade:
+        raise CliError(
+            f"{path}: written by Blender {old}; saving it with Blender {new} would store "
+            f"it in {new}'s format, which Blender {old} may not open. Bake it in Blender "
+            f"{old} (blender -b FILE -c {NAME} ...), or pass --allow-upgrade")
+    if written > running:
+        return (f"written by Blender {old}, newer than this Blender {new}: data that "
+                f"{new} does not know is not saved")
+    return None
+
+
 def save_blend(path: str) -> None:
-    """Save the open file as ``path`` via a temporary file in the same directory."""
+    """Save the open file as ``path`` via a temporary file in the same directory. A file
+    it replaces is kept as ``path + "1"`` (FILE.blend1), as Blender's own save does."""
     import bpy
 
     directory = os.path.dirname(os.path.abspath(path))
@@ -335,6 +383,8 @@ def save_blend(path: str) -> None:
         bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, check_existing=False)
         if not os.path.isfile(tmp):
             raise CliError(f"{path}: Blender did not write the file")
+        if os.path.isfile(path):
+            os.replace(path, path + "1")
         os.replace(tmp, path)
     except CliError:
         raise
@@ -413,7 +463,34 @@ def bake_open_file(ns, label: str = ""):
 
 
 def run(ns) -> int:
-    """Run a parsed command line; returns the exit code."""
+    """Run a parsed command line; returns the exit code. With ``--json`` stdout holds
+    only the outcome as JSON (also for a command that fails before any file)."""
+    import json
+
+    import bpy
+
+    if not ns.json:
+        return _run(ns, [])
+    report: list = []
+    failure: Exception | None = None
+    code = EXIT_FAILED
+    with _stdout_to_stderr():
+        try:
+            code = _run(ns, report)
+        except (UsageError, CliError) as exc:  # printed by run_namespace, after the JSON
+            failure = exc
+    doc = {"ok": code == EXIT_OK and failure is None, "blender": bpy.app.version_string,
+           "files": report}
+    if failure is not None:
+        doc["error"] = str(failure)
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    sys.stdout.flush()
+    if failure is not None:
+        raise failure
+    return code
+
+
+def _run(ns, report: list) -> int:
     import bpy
 
     check_options(ns)
@@ -432,6 +509,8 @@ def run(ns) -> int:
     for n, (src, dst) in enumerate(pairs, 1):
         label = f"[{n}/{len(pairs)}]" if len(pairs) > 1 else f"[{os.path.basename(src)}]"
         _out(f"{label} baking {src} -> {dst}")
+        entry = {"input": src, "output": dst, "ok": False}
+        report.append(entry)
         try:
             if not use_open_file:
                 try:
@@ -439,14 +518,20 @@ def run(ns) -> int:
                                              use_scripts=False)
                 except RuntimeError as exc:
                     raise CliError(f"{src}: cannot open: {_blender_message(exc)}") from None
+            newer = check_file_version(src, ns.allow_upgrade)
+            if newer:
+                sys.stderr.write(f"{NAME}: warning: {src}: {newer}\n")
             summary = bake_open_file(ns, label)
             for warning in summary.warnings:
                 sys.stderr.write(f"{NAME}: warning: {src}: {warning}\n")
             save_blend(dst)
         except CliError as exc:
             failures += 1
-            _err(f"{src}: {exc}" if not str(exc).startswith(src) else str(exc))
+            message = f"{src}: {exc}" if not str(exc).startswith(src) else str(exc)
+            entry["error"] = message
+            _err(message)
             continue
+        entry.update(ok=True, summary=summary.as_dict())
         _out(f"{label} {summary.message()}; saved {dst}")
     if failures and len(pairs) > 1:
         _err(f"{failures} of {len(pairs)} files failed")

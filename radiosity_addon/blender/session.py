@@ -448,7 +448,7 @@ class BakeSession:
                     copies.clear_bake(old, name)
                 for mesh in self.meshes:
                     if mesh.color_attributes.get(name) is not None:
-                        viewport.set_active_color(mesh, name)
+                        viewport.set_active_color(mesh, name, render=False)
                         mesh.update()
             if made and opts.preview_material:
                 viewport.assign_preview_material(made, name)

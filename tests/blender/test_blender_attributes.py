@@ -99,7 +99,25 @@ def test_float_round_trip_is_exact_and_active():
     assert np.all(got[:, 3] == 1.0)
     assert me.color_attributes.active_color_name == "RB"
     ca = me.color_attributes
-    assert ca[ca.render_color_index].name == "RB"
+    assert ca[ca.render_color_index].name == "RB"  # the mesh had no colour: now this one
+
+
+def test_the_bake_is_shown_but_the_default_colour_stays_the_users():
+    """A material's Color Attribute node that names no attribute reads the default colour:
+    after a bake it still shows the paint (in Cycles and in an exporter), while the
+    viewport shows the bake."""
+    cube = _cube()
+    me = cube.data
+    paint = me.color_attributes.new("Paint", "FLOAT_COLOR", "CORNER")
+    paint.data.foreach_set("color", np.tile([0.9, 0.5, 0.1, 1.0], len(me.loops)))
+    me.color_attributes.new("Other", "BYTE_COLOR", "POINT")
+    me.color_attributes.active_color_name = "Other"
+    me.color_attributes.default_color_name = "Paint"
+    ex = _extract()
+    write_corner_colors(ex, fake_corners(ex), name="RB")
+    ca = me.color_attributes
+    assert ca.active_color_name == "RB"
+    assert ca.default_color_name == "Paint" and ca[ca.render_color_index].name == "Paint"
 
 
 def test_byte_colors_store_srgb_and_show_like_float():

@@ -223,7 +223,10 @@ def test_bake_options_and_overwrite_in_place(blends, tmp_path):
     assert "unshot" not in proc.stdout  # --quiet: no progress lines
     check = run_py(CHECK_SCRIPT, src)
     assert "ATTRS ['GI']" in check.stdout, check.stdout + check.stderr
-    assert not list(tmp_path.glob("*.blend1"))
+    # the file it replaced is kept as scene.blend1, as Blender's own save does
+    assert [p.name for p in tmp_path.glob("*.blend1")] == ["scene.blend1"]
+    assert digest(tmp_path / "scene.blend1") == digest(blends["lit"])
+    assert "ATTRS []" in run_py(CHECK_SCRIPT, tmp_path / "scene.blend1").stdout
 
 
 def test_batch_into_directory(blends, tmp_path):
@@ -305,10 +308,15 @@ def test_blender_c_radiosity_bake_with_installed_extension(real_blender, extensi
     src.write_bytes((REPO / "sample_blends" / "cornell_box.blend").read_bytes())
     before = digest(src)
 
+    # the sample is saved by Blender 4.2: this newer Blender refuses to upgrade it unasked
     proc = blender("-c", "radiosity_bake", src, "-o", tmp_path / "a.blend", *FAST)
+    assert_clean_error(proc, "--allow-upgrade", code=1)
+    assert not (tmp_path / "a.blend").exists()
+    fast = [*FAST, "--allow-upgrade"]
+    proc = blender("-c", "radiosity_bake", src, "-o", tmp_path / "a.blend", *fast)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "Radiosity baked" in proc.stdout and "unshot" in proc.stdout
-    proc = blender("-b", src, "-c", "radiosity_bake", "-o", tmp_path / "b.blend", "-q", *FAST)
+    proc = blender("-b", src, "-c", "radiosity_bake", "-o", tmp_path / "b.blend", "-q", *fast)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert (tmp_path / "a.blend").is_file() and (tmp_path / "b.blend").is_file()
     assert digest(src) == before
@@ -334,7 +342,7 @@ def test_blender_c_radiosity_bake_with_installed_extension(real_blender, extensi
     assert proc.returncode == 0 and sky.is_file(), proc.stdout[-2000:] + proc.stderr[-2000:]
     for args in (("-c", "radiosity_bake", sky, "-o", tmp_path / "sky_a.blend"),
                  ("-b", sky, "-c", "radiosity_bake", "-o", tmp_path / "sky_b.blend")):
-        proc = blender(*args, *FAST)
+        proc = blender(*args, *fast)
         assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
         assert "Radiosity baked" in proc.stdout and "Cycles render" in proc.stdout + proc.stderr
     check = tmp_path / "scenes.py"
@@ -349,3 +357,57 @@ def test_blender_c_radiosity_bake_with_installed_extension(real_blender, extensi
     assert_clean_error(proc, "unrecognized arguments", code=2)
     proc = blender("-c", "radiosity_bake", tmp_path / "missing.blend", "-o", tmp_path / "c.blend")
     assert_clean_error(proc, "no such file", code=1)
+
+
+def _blend_version(path) -> tuple:
+    """(major, minor) of the Blender that wrote ``path``, as this bpy reads it."""
+    proc = run_py("import sys, bpy\nbpy.ops.wm.open_mainfile(filepath=sys.argv[1])\n"
+                  "print('VERSION', *bpy.data.version[:2])", path)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("VERSION")]
+    assert line, proc.stdout + proc.stderr
+    return tuple(int(x) for x in line[0].split()[1:])
+
+
+def test_a_file_of_an_older_blender_is_not_upgraded_unasked(tmp_path):
+    """Saving in a newer Blender's format can make a file unreadable where it came from:
+    the command refuses unless --allow-upgrade is given, and says which versions."""
+    import bpy
+
+    src = tmp_path / "old.blend"
+    src.write_bytes((REPO / "sample_blends" / "cornell_box.blend").read_bytes())
+    written = _blend_version(src)
+    out = tmp_path / "out.blend"
+    proc = run_cli("bake", src, "-o", out, *FAST)
+    if written < tuple(bpy.app.version[:2]):
+        assert_clean_error(proc, "--allow-upgrade", code=1)
+        assert f"written by Blender {written[0]}.{written[1]}" in proc.stderr
+        assert not out.exists()
+        proc = run_cli("bake", src, "-o", out, "--allow-upgrade", *FAST)
+    assert proc.returncode == 0, proc.stderr
+    assert _blend_version(out) == tuple(bpy.app.version[:2])
+
+
+def test_json_outcome_on_stdout(blends, tmp_path):
+    import json
+
+    out = tmp_path / "baked.blend"
+    proc = run_cli("bake", blends["lit"], "-o", out, "--json", *FAST)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)  # stdout is the JSON document and nothing else
+    assert doc["ok"] and len(doc["files"]) == 1
+    (entry,) = doc["files"]
+    assert entry["ok"] and entry["output"] == str(out)
+    summary = entry["summary"]
+    assert summary["attribute_name"] == "RadiosityBake" and summary["objects"] >= 1
+    assert summary["stats"]["rays"] > 0 and summary["stats"]["elements"] > 0
+    assert all(set(w) == {"kind", "subject", "text"} for w in summary["warnings"])
+    assert "saved" in proc.stderr  # the human lines moved to stderr
+    # a failure is in the JSON too, and in the exit code
+    proc = run_cli("bake", blends["empty"], blends["lit"], "-o", tmp_path, "--json", *FAST)
+    doc = json.loads(proc.stdout)
+    assert proc.returncode == 1 and not doc["ok"]
+    assert [f["ok"] for f in doc["files"]] == [False, True]
+    assert "Nothing to bake" in doc["files"][0]["error"]
+    proc = run_cli("bake", tmp_path / "missing.blend", "-o", out, "--json")
+    doc = json.loads(proc.stdout)
+    assert proc.returncode == 1 and "no such file" in doc["error"]

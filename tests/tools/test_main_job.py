@@ -84,7 +84,7 @@ def run(*args, timeout=300):
 def renders(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("main_job")
     baked = tmp / "cornell_low.blend"
-    proc = run("-m", "radiosity_addon", "bake", CORNELL, "-o", baked, "-q",
+    proc = run("-m", "radiosity_addon", "bake", CORNELL, "-o", baked, "-q", "--allow-upgrade",
                "--gather-rays", 16, "--light-samples", 8, "--hemicube-resolution", 16,
                "--refinement-passes", 0, "--convergence", 0.01)
     assert proc.returncode == 0, proc.stderr
