@@ -471,9 +471,9 @@ def _best_of_3(fn, jobs: list, nthreads: int) -> tuple[float, list]:
 REPLAY_RAYS = 8_000_000  # at most about this many of a bake's rays are kept to replay
 
 
-def replayed_embree(sc, settings, rays: int) -> dict:
+def replayed_embree(sc, settings, rays: int, keep_rays: int = REPLAY_RAYS) -> dict:
     """Rays/s of embreex alone on the bake's own rays: the bake is run again with every
-    engine query recorded (each call kept with probability REPLAY_RAYS / rays), then the
+    engine query recorded (each call kept with probability keep_rays / rays), then the
     recorded rays are cast again through the same Embree scenes with nothing around
     them, in the engines' 32k-ray chunks over a thread pool. Against this, the solver's
     rays/s is its overhead alone: random rays (raw_embree) are slower than a bake's,
@@ -487,7 +487,7 @@ def replayed_embree(sc, settings, rays: int) -> dict:
     import radiosity_addon.core.raycast as raycast
     from radiosity_addon.core.job import bake
 
-    keep = min(1.0, REPLAY_RAYS / max(rays, 1))
+    keep = min(1.0, keep_rays / max(rays, 1))
     rng = np.random.default_rng(0)
     calls = []
     baked = {"intersect": 0, "first_hit": 0, "occluded": 0}

@@ -121,7 +121,7 @@ def test_replay_recasts_every_ray_the_bake_cast():
     assert min(kinds) <= out["replay_1t_mrays_s"] <= max(kinds)
 
 
-def test_replay_of_a_sample_of_calls_keeps_the_bake_s_own_mix(monkeypatch):
+def test_replay_of_a_sample_of_calls_keeps_the_bake_s_own_mix():
     """With room for a tenth of the rays, whole calls are kept at random, but the rates
     are combined with the bake's count of every kind of query, all of them."""
     pytest.importorskip("embreex")
@@ -132,8 +132,7 @@ def test_replay_of_a_sample_of_calls_keeps_the_bake_s_own_mix(monkeypatch):
 
     settings = BakeSettings(max_element_size=0.1, gather_rays=32, light_samples=16)
     rays = bake(cornell_box(cuts=4), settings).stats["rays"]
-    monkeypatch.setattr(bvc, "REPLAY_RAYS", rays // 10)
-    out = bvc.replayed_embree(cornell_box(cuts=4), settings, rays)
+    out = bvc.replayed_embree(cornell_box(cuts=4), settings, rays, keep_rays=rays // 10)
     assert sum(out["bake_kinds"].values()) == rays
     assert 0 < out["replay_rays"] < rays
     assert out["replay_1t_mrays_s"] > 0
