@@ -417,9 +417,10 @@ class _ProgressPrinter:
         if p.stage != self._stage or now - self._last >= self.interval:
             self._stage = p.stage
             self._last = now
+            left = f"  ~{p.remaining:.0f} s left" if p.remaining is not None else ""
             _out(
                 f"{self.label} {p.stage:<10} {100.0 * p.fraction:5.1f}%  shots {p.shots:>6}"
-                f"  unshot {100.0 * p.unshot_fraction:7.3f}%  {session.elapsed:7.1f} s"
+                f"  unshot {100.0 * p.unshot_fraction:7.3f}%  {session.elapsed:7.1f} s{left}"
             )
         return True
 

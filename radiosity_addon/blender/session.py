@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import bpy
+import numpy as np
 
 from ..core.errors import BakeCancelled, BakeInputError
 from ..core.settings import BakeSettings
@@ -33,6 +34,12 @@ _STAGE_NAMES = {
     "meshing": "Meshing", "refining": "Refining mesh", "direct": "Direct light",
     "shooting": "Shooting", "gathering": "Final gather", "done": "Done",
 }
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{max(seconds, 1.0):.0f} s"
+    return f"{seconds // 60:.0f} min {seconds % 60:02.0f} s"
 
 
 @dataclass
@@ -117,6 +124,7 @@ class OutputPlan:
     in_place: tuple  # original meshes that hold the result (or, while baking, the preview)
     copies: bool  # some occurrences (all, with Output: Baked Copies) get baked copies
     copies_only_where_needed: bool  # Output: Color Attribute, with some copies needed
+    copy_triangles: np.ndarray | None  # (T,) core triangles shown by a baked copy
 
     @classmethod
     def of(cls, extraction, options: BakeOptions) -> OutputPlan:
@@ -128,7 +136,13 @@ class OutputPlan:
             if mesh is not None and mesh not in meshes:
                 meshes.append(mesh)
         all_copies = options.output_mode == "COPIES"
-        return cls(tuple(meshes), all_copies or needed, needed and not all_copies)
+        mask = None
+        if all_copies or needed:
+            mask = np.zeros(len(extraction.scene.triangles), bool)
+            for t in receiving:
+                if all_copies or t.needs_copy:
+                    mask[t.triangles()] = True
+        return cls(tuple(meshes), all_copies or needed, needed and not all_copies, mask)
 
 
 def _target_objects(extraction) -> list:
@@ -309,8 +323,10 @@ class BakeSession:
                 raise BakeInputError(self._nothing_to_bake())
             plan = OutputPlan.of(extraction, opts)
             _check_name_is_free(plan, opts)
-            # baked copies show the refined mesh's vertices: gather there as well
-            job = BakeJob(extraction.scene, self.settings, element_output=plan.copies)
+            # baked copies show the refined mesh's vertices: gather at theirs as well
+            copy_tris = plan.copy_triangles
+            job = BakeJob(extraction.scene, self.settings,
+                          element_output=copy_tris if copy_tris is not None else False)
         except BaseException:
             hidden.restore()
             self._edit.restore()
@@ -346,9 +362,10 @@ class BakeSession:
         if p is None:
             return "Radiosity: preparing…"
         stage = _STAGE_NAMES.get(p.stage, str(p.stage).capitalize())
+        left = f" · about {_duration(p.remaining)} left" if p.remaining is not None else ""
         return (
-            f"Radiosity: {stage} · {p.shots:,} shots · unshot {100.0 * p.unshot_fraction:.2f}%"
-            f" · {self.elapsed:.1f} s · Esc to cancel"
+            f"Radiosity: {100.0 * p.fraction:.0f}% · {stage}{left} · {p.shots:,} shots · "
+            f"unshot {100.0 * p.unshot_fraction:.2f}% · {self.elapsed:.1f} s · Esc to cancel"
         )
 
     def update_preview(self) -> None:

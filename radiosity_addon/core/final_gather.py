@@ -87,12 +87,13 @@ def final_gather(
     tuning: Tuning,
     chunks: Chunks,
     *,
-    element_output: bool,
+    element_output: np.ndarray | None,
     rays_cast: Callable[[], int],
     progress: Callable[[float], None],
 ) -> Stage[Output]:
-    """Radiance at the output samples; with ``element_output`` also gathered at the
-    element vertices (for baked copies), otherwise they get the element solution."""
+    """Radiance at the output samples; ``element_output`` (T,) marks the input triangles
+    whose element vertices are gathered too (baked copies show them); the other element
+    vertices get the element solution's smooth values."""
     st = settings
     mesh = elements.mesh
     sol = solution_at_vertices(elements, light, reflected, HitTable(len(mesh)), tuning)
@@ -110,9 +111,16 @@ def final_gather(
     )
     stats = {"hidden_vertices": sol.hidden, "contact_elements": int(contact.any(axis=1).sum())}
     smp = prep.samples
+    ev_rad = sol.reflected[:, 0] + vertex_average(mesh, elements.emission)
+    at = np.zeros(0, np.int64)
+    if element_output is not None:  # the element vertices of the marked triangles
+        marked = np.asarray(element_output, bool)[prep.occluders[mesh.source]]
+        at = np.unique(mesh.tris[marked].reshape(-1))
+    # progress moves forward across both gathers, in proportion to their points
+    split = 0.7 + 0.3 * len(smp) / max(len(smp) + len(at), 1)
     rays0 = rays_cast()
     direct_l, indirect, hmean = yield from _gather_at(
-        gather, smp, st, chunks, lambda f: progress(0.7 + 0.3 * f))
+        gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f))
     if st.smoothing_passes > 0:
         indirect = smooth_indirect(
             indirect,
@@ -126,16 +134,15 @@ def final_gather(
     stats["gather_rays"] = rays_cast() - rays0
     cs = prep.corner_sample
     corner = np.where(cs[..., None] >= 0, out[cs], 0.0)
-    if element_output:
+    if len(at):
         esmp = element_vertex_samples(mesh, elements.reflectance, elements.emission,
-                                      tuning.sample_nudge)
+                                      tuning.sample_nudge).subset(at)
         rays1 = rays_cast()
         ed, ei, _ = yield from _gather_at(
-            gather, esmp, st, chunks, lambda f: progress(0.95 + 0.05 * f))
+            gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f))
         stats["element_gather_rays"] = rays_cast() - rays1
-        ev_rad = esmp.emission + esmp.reflectance * (ed + ei)
-    else:
-        ev_rad = sol.reflected[:, 0] + vertex_average(mesh, elements.emission)
+        stats["element_gather_points"] = len(at)
+        ev_rad[at] = esmp.emission + esmp.reflectance * (ed + ei)
     return Output(corner, ev_rad, stats)
 
 

@@ -45,20 +45,28 @@ class BakeJob:
         self,
         scene: SceneInput,
         settings: BakeSettings | None = None,
-        element_output: bool = False,
+        element_output: bool | np.ndarray = False,
         *,
         tuning: Tuning | None = None,
         engine_factory: EngineFactory = make_engine,
     ) -> None:
         """``element_output``: also run the final gather at the refined mesh's vertices
-        (for baked copies); otherwise they get the element solution's smooth values."""
-        self.element_output = element_output
+        (for baked copies): True for all of them, or a (T,) mask of the input triangles
+        whose vertices need it; the others get the element solution's smooth values."""
         self.settings = settings or BakeSettings()
         self.tuning = tuning or Tuning()
         self.engine_factory = engine_factory
         self.input = scene
         self.t0 = time.perf_counter()
         self.prepared: Prepared = prepare(scene, self.settings, self.tuning)
+        t = len(self.prepared.tris)
+        if isinstance(element_output, (bool, np.bool_)):
+            self.element_output = np.full(t, True) if element_output else None
+        else:
+            self.element_output = np.asarray(element_output, bool)
+            if self.element_output.shape != (t,):
+                raise ValueError(f"element_output must be ({t},), not "
+                                 f"{self.element_output.shape}")
         self.rng = np.random.default_rng(self.settings.seed)
         self.chunks = Chunks(self.rng, self.tuning.workers, self._workers())
         self.stage = "meshing"
@@ -86,13 +94,29 @@ class BakeJob:
             unshot = sh.unshot_power() / sh.initial_power
         if self.done:
             unshot = self.stats.get("unshot_fraction", 0.0)
+        now = time.perf_counter()
         return Progress(
             self.stage,
             sh.shots if sh else 0,
             float(unshot),
-            time.perf_counter() - self.t0,
+            now - self.t0,
             self.fraction,
+            self._remaining(now),
         )
+
+    # each stage's share of the overall fraction (the rest is quick)
+    _SPANS = {"shooting": (0.2, 0.7), "gathering": (0.7, 1.0)}
+
+    def _remaining(self, now: float) -> float | None:
+        """The current stage's time left, from how far it got in how long: its work comes
+        in even chunks (gather) or converges steadily in log(unshot) (shooting)."""
+        span = self._SPANS.get(self.stage)
+        if span is None or self.done:
+            return None
+        done = (self.fraction - span[0]) / (span[1] - span[0])
+        if done < 0.02:
+            return None
+        return (now - self._stage_start) * (1.0 - done) / done
 
     def step(self, budget: float = 0.1) -> bool:
         end = time.perf_counter() + budget

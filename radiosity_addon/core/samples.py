@@ -10,7 +10,7 @@ direct light is made exact.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -31,6 +31,10 @@ class Samples:
 
     def __len__(self) -> int:
         return len(self.position)
+
+    def subset(self, index: np.ndarray) -> Samples:
+        """The samples at ``index``."""
+        return Samples(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
 def corner_samples(

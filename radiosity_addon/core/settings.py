@@ -66,3 +66,4 @@ class Progress:
     unshot_fraction: float  # unshot power / emitted power (1 at start, 0 converged)
     elapsed: float  # seconds
     fraction: float  # rough overall completion in [0, 1]
+    remaining: float | None = None  # seconds the current stage still needs, once known

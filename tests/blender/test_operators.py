@@ -620,4 +620,27 @@ def test_summary_carries_structured_warnings_and_stats(addon):
     data = json.loads(json.dumps(summary.as_dict()))
     assert {"kind": "skipped", "subject": "Dots", "text": skipped.text} in data["warnings"]
     assert data["stats"]["rays"] > 0 and data["stats"]["elements"] == summary.elements
+    # only the twin's copy is gathered again at its element vertices, not the whole scene
+    assert 0 < data["stats"]["element_gather_points"] < data["stats"]["element_vertices"] / 2
     assert floor.data.name in data["written"] and f"Twin_{ATTR}" in data["written"]
+
+
+def test_status_bar_shows_percentage_and_time_left(addon):
+    from radiosity_addon.blender.session import BakeSession
+
+    make_scene(gather_rays=64, light_samples=16)
+    # a dense floor: its final gather runs in many chunks
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=70, y_subdivisions=70, size=3,
+                                    location=(0, 0, 0.01))
+    session = BakeSession.from_context(bpy.context)
+    session.start()
+    seen = []
+    while not session.step(0.01):
+        p = session.progress
+        seen.append((p.stage, p.fraction, p.remaining, session.status_text()))
+    session.finish()
+    fractions = [f for _, f, _, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] > 0.7
+    gathering = [(r, text) for stage, _, r, text in seen if stage == "gathering" and r]
+    assert gathering, seen  # the longest stage says how long it still needs
+    assert all(r > 0 and "left" in text and "%" in text for r, text in gathering)

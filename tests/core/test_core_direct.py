@@ -206,6 +206,22 @@ def test_element_output_gathers_at_the_refined_vertices():
     while not plain.step(1.0):
         pass
     assert "element_gather_rays" not in plain.result().stats
+    # only the vertices of marked triangles (those a baked copy shows) are gathered again
+    mask = np.zeros(len(sc.triangles), bool)
+    mask[:2] = True
+    part = BakeJob(sc, BakeSettings(max_element_size=0.2), element_output=mask)
+    progress = []
+    while not part.step(0.01):
+        progress.append(part.progress.fraction)
+    got = part.result()
+    src = got.element_source
+    at = np.unique(got.element_triangles[np.isin(src, [0, 1])].reshape(-1))
+    assert got.stats["element_gather_points"] == len(at) < len(got.element_vertices) / 2
+    np.testing.assert_allclose(got.element_vertex_radiance[at], want[at], rtol=2e-3)
+    np.testing.assert_array_equal(  # the rest: the element solution, as without copies
+        np.delete(got.element_vertex_radiance, at, axis=0),
+        np.delete(plain.result().element_vertex_radiance, at, axis=0))
+    assert progress == sorted(progress)  # the progress bar only moves forward
 
 
 def light_past_an_edge(light, h, x, seed):
