@@ -26,11 +26,12 @@ DEFAULT_ATTRIBUTE_NAME = "RadiosityBake"
 DEFAULT_COPIES_COLLECTION = "Radiosity Bake"
 
 SCOPE_ITEMS = (
-    ("VISIBLE", "Visible", "Every visible mesh in the view layer receives the bake"),
-    ("SELECTED", "Selected", "Only selected meshes receive the bake; the rest of the "
-     "visible scene still casts shadows and bounces light"),
-    ("COLLECTION", "Collection", "Meshes of one collection receive the bake; the rest of "
-     "the visible scene still casts shadows and bounces light"),
+    ("VISIBLE", "Visible", "Every visible mesh in the view layer receives the bake. What "
+     "casts shadows and bounces light is what a render shows, hidden in the viewport or not"),
+    ("SELECTED", "Selected", "Only selected meshes receive the bake; everything a render "
+     "shows still casts shadows and bounces light"),
+    ("COLLECTION", "Collection", "Meshes of one collection receive the bake; everything a "
+     "render shows still casts shadows and bounces light"),
 )
 
 OUTPUT_ITEMS = (
@@ -137,8 +138,10 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     crease_angle: FloatProperty(
         name="Crease Angle",
-        description="Corners sharper than this keep separate colors per face; smoother "
-        "ones are blended",
+        description="Corners whose shading normals differ by more than this keep separate "
+        "colors per face. The default (1°) follows the mesh's shading: smooth faces blend, "
+        "flat faces and sharp edges keep their own color, as Blender shows them. Raise it "
+        "to blend flat-shaded facets",
         default=_D.crease_angle, min=0.0, max=3.14159265, subtype="ANGLE",
     )
 
@@ -176,7 +179,9 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
 
     # --- Scope and sources --------------------------------------------------------------
     scope: EnumProperty(
-        name="Bake", description="Which objects receive the bake", items=SCOPE_ITEMS,
+        name="Bake", description="Which objects receive the bake (what casts shadows and "
+        "bounces light is what a render shows: only Disable in Renders takes an object out)",
+        items=SCOPE_ITEMS,
         default="VISIBLE",
     )
     collection: PointerProperty(

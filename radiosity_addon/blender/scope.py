@@ -26,6 +26,16 @@ def _render_enabled_objects(layer_collection, out: set[int]) -> None:
         _render_enabled_objects(child, out)
 
 
+def rendered_objects(view_layer) -> list:
+    """Candidates a render of ``view_layer`` shows, hidden in the viewport or not: they
+    cast shadows and bounce light in the bake as in Cycles, whoever receives it."""
+    view_layer.update()
+    rendered: set[int] = set()
+    _render_enabled_objects(view_layer.layer_collection, rendered)
+    return [o for o in view_layer.objects
+            if is_bake_candidate(o) and o.session_uid in rendered and not o.hide_render]
+
+
 def collect_objects(context_or_scene, view_layer=None, scope: str = "VISIBLE",
                     collection=None) -> list:
     """Original objects to bake, in view-layer order.

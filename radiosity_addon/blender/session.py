@@ -210,6 +210,68 @@ class HiddenOriginals:
         self.view_layer.update()
 
 
+class ShownForTheBake:
+    """Objects that take part in the bake but are hidden in the viewport (eye icon,
+    Disable in Viewports, on them or on a collection above them), made visible while the
+    scene is extracted, since the viewport's depsgraph leaves them out, and hidden again
+    right after. Nothing else changes."""
+
+    def __init__(self, view_layer):
+        self.view_layer = view_layer
+        self.saved: list = []  # (owner, property or None for the eye icon, old value)
+
+    def show(self, objects) -> None:
+        vl = self.view_layer
+        parents = _layer_collections_of(vl.layer_collection)
+        for obj in objects:
+            if obj.visible_get(view_layer=vl):
+                continue
+            for lc in parents.get(obj.session_uid, []):
+                for owner in (lc, lc.collection):
+                    if owner.hide_viewport:
+                        self.saved.append((owner, "hide_viewport", True))
+                        owner.hide_viewport = False
+            if obj.hide_viewport:
+                self.saved.append((obj, "hide_viewport", True))
+                obj.hide_viewport = False
+            if obj.hide_get(view_layer=vl):
+                self.saved.append((obj, None, True))
+                obj.hide_set(False, view_layer=vl)
+        if self.saved:
+            vl.update()
+
+    def restore(self) -> None:
+        if not self.saved:
+            return
+        for owner, prop, old in reversed(self.saved):
+            try:
+                if prop is None:
+                    owner.hide_set(old, view_layer=self.view_layer)
+                else:
+                    setattr(owner, prop, old)
+            except (ReferenceError, RuntimeError):
+                pass
+        self.saved = []
+        self.view_layer.update()
+
+
+def _layer_collections_of(root) -> dict:
+    """session_uid of each object -> the layer collections on its paths from ``root``."""
+    out: dict = {}
+
+    def walk(lc, path):
+        here = path + [lc]
+        for obj in lc.collection.objects:
+            known = out.setdefault(obj.session_uid, [])
+            known.extend(x for x in here if x not in known)
+        for child in lc.children:
+            if not child.exclude:
+                walk(child, here)
+
+    walk(root, [])
+    return out
+
+
 class EditModeGuard:
     """Leaves Edit Mode for the bake (edit data is flushed to the meshes) and goes back
     into it with the same objects, active object and selection afterwards."""
@@ -301,6 +363,7 @@ class BakeSession:
         self._started_at = time.perf_counter()
         self._edit = EditModeGuard(self.view_layer)
         hidden = HiddenOriginals(self.view_layer)
+        shown = ShownForTheBake(self.view_layer)
         try:
             # Originals that an earlier "Baked Copies" bake hid are the real scene: show
             # them to the collection and extraction for a moment, and leave every baked
@@ -311,12 +374,14 @@ class BakeSession:
                 raise BakeInputError(self._nothing_to_bake())
             extract.flush_edit_mode(objects)
             self._edit.leave()
+            shown.show(objects)
             depsgraph = self.view_layer.depsgraph
             depsgraph.update()
             extraction = extract.extract_scene(
                 depsgraph, objects, receivers=receivers,
                 include_lights=opts.include_lights, include_world=opts.include_world,
             )
+            shown.restore()
             hidden.restore()
             targets = _target_objects(extraction)
             if not targets:
@@ -328,6 +393,7 @@ class BakeSession:
             job = BakeJob(extraction.scene, self.settings,
                           element_output=copy_tris if copy_tris is not None else False)
         except BaseException:
+            shown.restore()
             hidden.restore()
             self._edit.restore()
             raise
@@ -530,18 +596,15 @@ class BakeSession:
                 "Receives Bake in Object ▸ Radiosity)")
 
     def _collect(self):
-        """(objects in the light simulation, objects that receive the bake). Selected and
-        Collection scopes bake only those objects, but in the light of the whole visible
-        scene: the rest still casts shadows and bounces light. Baked copies are never
-        part of a bake (their originals are)."""
+        """(objects in the light simulation, objects that receive the bake). Every scope
+        bakes in the light of what a render shows: objects enabled for rendering cast
+        shadows and bounce light even when hidden in the viewport; the scope chooses
+        only who receives. Baked copies are never part of a bake (their originals are)."""
         opts = self.options
         receivers = [o for o in scope.collect_objects(
             self.scene, self.view_layer, opts.scope, collection=opts.collection
         ) if not _is_copy(o)]
-        if opts.scope == "VISIBLE":
-            return receivers, receivers
-        objects = [o for o in scope.collect_objects(self.scene, self.view_layer, "VISIBLE")
-                   if not _is_copy(o)]
+        objects = [o for o in scope.rendered_objects(self.view_layer) if not _is_copy(o)]
         seen = {o.session_uid for o in objects}
         objects += [o for o in receivers if o.session_uid not in seen]
         return objects, receivers

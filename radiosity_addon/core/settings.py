@@ -33,7 +33,10 @@ class BakeSettings:
     gather_rays: int = 1024
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees
-    crease_angle: float = 0.5236  # radians; sharper corners keep separate vertex values
+    # radians: corners whose shading normals differ by more keep separate values. 1°
+    # follows the mesh's own shading (smooth faces share, flat faces and sharp edges do
+    # not), as Blender shows it and Cycles bakes it; larger blends flat facets too
+    crease_angle: float = 0.017453
     seed: int = 0
     threads: int = 0  # 0 = all cores
 

@@ -292,7 +292,8 @@ def test_point_light_on_a_uv_sphere_reaches_every_vertex_that_faces_it(smooth):
                     corner_normals=cn)
     p = np.array([0.2, -0.1, 2.0])
     sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
-    res = bake(sc, BakeSettings(max_element_size=0.1))
+    # flat faces blend into one value a vertex only with a crease angle above their ~11°
+    res = bake(sc, BakeSettings(max_element_size=0.1, crease_angle=np.radians(30)))
     # each vertex's normal as the bake shades it: radial (smooth) or its faces' mean
     c = v[t]
     fn = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
@@ -336,3 +337,53 @@ def test_point_light_on_the_rim_of_a_smooth_hexagonal_tube():
     want = RHO / np.pi * (cos / r**2)[:, None] * np.array([[5.0, 2.0, 1.0]])
     assert rim.sum() >= 4
     assert np.allclose(vertex_values(sc, res)[rim], want[rim], rtol=2e-3)
+
+
+def _pillar(sides: int = 16, smooth: bool = False):
+    """An open cylinder of ``sides`` flat facets (radius 0.2, height 1) under a low sun:
+    flat-shaded (face normals) or smooth (radial corner normals)."""
+    a = 2 * np.pi * np.arange(sides) / sides
+    ring = np.column_stack([0.2 * np.cos(a), 0.2 * np.sin(a), np.zeros(sides)])
+    v = np.concatenate([ring, ring + [0, 0, 1.0]])
+    i = np.arange(sides)
+    j = (i + 1) % sides
+    t = np.concatenate([np.column_stack([i, j, j + sides]), np.column_stack([i, j + sides,
+                                                                             i + sides])])
+    sc = SceneInput(v, t, np.zeros(len(t), np.int64), np.array([[RHO] * 3]), np.zeros((1, 3)))
+    if smooth:
+        radial = v[t].copy()
+        radial[..., 2] = 0.0
+        sc.corner_normals = radial / np.linalg.norm(radial, axis=-1, keepdims=True)
+    sun = np.array([1.0, 0.3, 0.2])
+    sc.lights = [SunLight(sun / np.linalg.norm(sun), np.array([3.0] * 3))]
+    return sc
+
+
+@pytest.mark.parametrize("smooth", [False, True])
+def test_corners_follow_the_mesh_shading_by_default(smooth):
+    """A flat-shaded 16-sided pillar stays faceted (each corner its own face's Lambert
+    value, as Blender shows it and Cycles bakes it); shaded smooth, corners at a vertex
+    share one value, that of the smooth normal."""
+    sc = _pillar(smooth=smooth)
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=4, gather_rays=16))
+    sun = sc.lights[0].direction
+    c = sc.vertices[sc.triangles]
+    face = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+    face /= np.linalg.norm(face, axis=1, keepdims=True)
+    nrm = sc.corner_normals if smooth else np.repeat(face[:, None], 3, axis=1)
+    want = RHO / np.pi * 3.0 * np.maximum(nrm @ sun, 0.0)  # (T, 3): nothing else lights it
+    lit = want > 0.05 * want.max()
+    # (self-shadowing inside the open pillar and its small bounce stay out of the bound)
+    got = res.corner_radiance[..., 0]
+    np.testing.assert_allclose(got[lit], want[lit], rtol=0.03)
+    v0 = sc.triangles[:, 0]  # each facet's first corner is shared with the facet before it
+    prev = np.roll(np.arange(16), 1)
+    left = got[:16, 0]  # facet k at its vertex k
+    right_of_prev = got[prev, 1]  # facet k-1 at the same vertex (its corner 1 is vertex k)
+    assert np.array_equal(v0[:16], sc.triangles[prev, 1])
+    both = lit[:16, 0] & lit[prev, 1]
+    assert both.sum() >= 4
+    if smooth:
+        np.testing.assert_array_equal(left[both], right_of_prev[both])
+    else:
+        assert np.all(np.abs(left[both] / right_of_prev[both] - 1) > 0.02)
