@@ -680,15 +680,21 @@ def test_failure_in_edit_mode_stays_in_edit_mode_with_the_edits():
     assert ATTR not in floor.data.attributes
 
 
-def test_hidden_and_disabled_objects_are_left_out_and_untouched():
+@pytest.mark.parametrize("kinds, blocks", [
+    (("hide_render", "excluded", "collection hidden"), False),
+    (("hide_set", "hide_viewport"), True),
+])
+def test_hidden_and_disabled_objects_are_left_out_and_untouched(kinds, blocks):
+    """Objects a render leaves out neither receive nor block; objects only hidden in the
+    viewport do not receive either, but still cast their shadows, as in Cycles
+    (test_render_visibility.py holds that against Cycles). Neither is changed."""
     scene, floor, lamp = make_scene()
     bake_ok()
     ref = colors(floor).copy()
 
     scene, floor, lamp = make_scene()
     blockers = []
-    for i, how in enumerate(("hide_set", "hide_viewport", "hide_render", "excluded",
-                             "collection hidden")):
+    for i, how in enumerate(kinds):
         bpy.ops.mesh.primitive_plane_add(size=0.8, location=(0.2 * i - 0.4, 0, 0.7))
         obj = bpy.context.object
         obj.name = f"Blocker {how}"
@@ -712,8 +718,10 @@ def test_hidden_and_disabled_objects_are_left_out_and_untouched():
     before = scene_state()
     bake_ok()
     after = scene_state()
-    # same light as without them (same seed, same input): they neither bake nor block
-    np.testing.assert_allclose(colors(floor), ref, rtol=1e-6)
+    if blocks:  # their shadows darken the floor
+        assert colors(floor).sum() < 0.97 * ref.sum()
+    else:  # same light as without them (same seed, same input)
+        np.testing.assert_allclose(colors(floor), ref, rtol=1e-6)
     for obj in blockers:
         assert after["objects"][obj.name] == before["objects"][obj.name], obj.name
         assert ATTR not in obj.data.attributes
