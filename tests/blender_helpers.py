@@ -30,16 +30,19 @@ def extract_visible():
     return extract.extract_scene(ctx.evaluated_depsgraph_get(), objs)
 
 
-def cycles_bake(obj, domain: str, name: str = "cycles") -> np.ndarray:
-    """Cycles' Combined bake of ``obj`` into a new float colour attribute on ``domain``
-    ('POINT' or 'CORNER'): its (N, 3) values."""
+def cycles_bake(obj, domain: str, name: str = "cycles", kind: str = "COMBINED",
+                pass_filter: set | None = None) -> np.ndarray:
+    """Cycles' bake of ``kind`` (Combined by default; DIFFUSE with ``pass_filter`` such as
+    {'DIRECT', 'INDIRECT'}, AO, ...) of ``obj`` into a new float colour attribute on
+    ``domain`` ('POINT' or 'CORNER'): its (N, 3) values."""
     me = obj.data
     attr = me.color_attributes.new(name, "FLOAT_COLOR", domain)
     me.color_attributes.active_color = attr
     for o in bpy.context.view_layer.objects:
         o.select_set(o == obj)
     bpy.context.view_layer.objects.active = obj
-    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+    extra = {} if pass_filter is None else {"pass_filter": set(pass_filter)}
+    assert bpy.ops.object.bake(type=kind, target="VERTEX_COLORS", **extra) == {"FINISHED"}
     n = len(me.vertices if domain == "POINT" else me.loops)
     buf = np.empty(n * 4, dtype=np.float32)
     me.attributes[name].data.foreach_get("color", buf)

@@ -96,7 +96,22 @@ _SOLVER_UNITS = {
     "min_element_size": "scene units",
     "time_limit": "seconds",
     "crease_angle": "degrees",
+    "ao_distance": "scene units",
 }
+
+
+_PASSES = ("light", "direct", "indirect", "ao")
+
+
+def _passes(text: str) -> tuple:
+    names = tuple(p.strip().lower() for p in text.split(",") if p.strip())
+    if names == ("none",):
+        return ()
+    bad = [p for p in names if p not in _PASSES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown pass {', '.join(bad) or repr(text)} (choose from {', '.join(_PASSES)})")
+    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -152,6 +167,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help=_prop_help("copies_collection"))
     output.add_argument("--preview-material", action=argparse.BooleanOptionalAction,
                         default=None, help=_prop_help("preview_material"))
+    output.add_argument("--passes", metavar="LIST", type=_passes,
+                        help="comma-separated passes to write beside the bake, each into "
+                        "<attribute>_<Pass>: light (without the surface color), direct, "
+                        "indirect, ao (ambient occlusion); 'none' for none")
 
     solver = parser.add_argument_group("solver (0 = automatic where the panel says so)")
     fields, defaults = _solver_fields()
@@ -349,6 +368,9 @@ def apply_overrides(props, ns) -> None:
         value = getattr(ns, name)
         if value is not None:
             setattr(props, name, value)
+    if ns.passes is not None:
+        for name in _PASSES:
+            setattr(props, f"pass_{name}", name in ns.passes)
 
 
 def check_file_version(path: str, allow_upgrade: bool) -> str | None:

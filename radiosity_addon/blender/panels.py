@@ -93,6 +93,14 @@ def draw_output(layout, context) -> None:
     if props.output_mode == "COPIES":
         col.prop(props, "copies_collection", text="Collection")
         col.prop(props, "preview_material")
+    col = layout.column(heading="Passes")
+    col.active = props.output_mode == "ATTRIBUTE"
+    for name in ("pass_light", "pass_direct", "pass_indirect", "pass_ao"):
+        col.prop(props, name)
+    sub = col.column()
+    sub.active = props.pass_ao
+    sub.prop(props, "ao_distance")
+    sub.prop(props, "ao_rays")
 
 
 class _RadiosityPanel:

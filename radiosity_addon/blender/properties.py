@@ -232,6 +232,44 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         default=True,
     )
 
+    # --- Passes (each into its own attribute: <Attribute>_Light, ...) ------------------
+    pass_light: BoolProperty(
+        name="Light",
+        description="The light that reaches the surface without its own color (what a "
+        "white surface would show): multiply it by the surface's texture in a game "
+        "shader. Attribute <Attribute>_Light",
+        default=False,
+    )
+    pass_direct: BoolProperty(
+        name="Direct",
+        description="Surface color × the light straight from lamps, emitters and the "
+        "world. Attribute <Attribute>_Direct",
+        default=False,
+    )
+    pass_indirect: BoolProperty(
+        name="Indirect",
+        description="Surface color × the light bounced off other surfaces (emission + "
+        "Direct + Indirect = the bake). Attribute <Attribute>_Indirect",
+        default=False,
+    )
+    pass_ao: BoolProperty(
+        name="Ambient Occlusion",
+        description="The open share of the hemisphere above each point, within the AO "
+        "distance. Attribute <Attribute>_AO",
+        default=False,
+    )
+    ao_distance: FloatProperty(
+        name="AO Distance",
+        description="How far ambient occlusion looks (0 = the world's Ambient Occlusion "
+        "distance, as Cycles)",
+        default=_D.ao_distance, min=0.0, soft_max=100.0, subtype="DISTANCE", unit="LENGTH",
+    )
+    ao_rays: IntProperty(
+        name="AO Rays",
+        description="Rays from each baked point for ambient occlusion",
+        default=_D.ao_rays, min=1, soft_max=4096,
+    )
+
 
 def core_settings(props: RadiosityBakeSettings) -> BakeSettings:
     """The core's settings from the scene's panel, copied field by field."""

@@ -18,6 +18,7 @@ arrive as :class:`core.errors.BakeInputError` whose message is meant for an arti
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -30,6 +31,9 @@ from . import attributes, copies, extract, properties, report, scope, viewport
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
+# passes written beside the bake (core BakeResult.corner_passes), and their suffixes
+PASS_SUFFIXES = {"light": "_Light", "direct": "_Direct", "indirect": "_Indirect",
+                 "ao": "_AO"}
 _STAGE_NAMES = {
     "meshing": "Meshing", "refining": "Refining mesh", "direct": "Direct light",
     "shooting": "Shooting", "gathering": "Final gather", "done": "Done",
@@ -56,6 +60,7 @@ class BakeOptions:
     include_world: bool = True
     copies_collection: str = DEFAULT_COPIES_COLLECTION
     preview_material: bool = True
+    passes: tuple = ()  # of PASS_SUFFIXES' keys: more attributes beside the bake
 
     @property
     def exposure_factor(self) -> float:
@@ -75,7 +80,14 @@ class BakeOptions:
             include_world=props.include_world,
             copies_collection=props.copies_collection.strip() or DEFAULT_COPIES_COLLECTION,
             preview_material=props.preview_material,
+            passes=tuple(k for k in PASS_SUFFIXES if getattr(props, f"pass_{k}")),
         )
+
+    def pass_names(self) -> dict:
+        """{pass: attribute name} of the chosen passes (<Attribute>_Light, ...)."""
+        from .attributes import fit_name
+
+        return {k: fit_name(self.attribute_name, PASS_SUFFIXES[k]) for k in self.passes}
 
 
 @dataclass
@@ -156,9 +168,9 @@ def _target_objects(extraction) -> list:
 
 
 def _check_name_is_free(plan: OutputPlan, opts: BakeOptions) -> None:
-    """Refuse, before solving, an output name that a mesh already uses for something that
-    is not a colour (``position``, a UV map, a weight...), or that Blender reserves on the
-    baked copies."""
+    """Refuse, before solving, an output name (or a pass's) that a mesh already uses for
+    something that is not a colour (``position``, a UV map, a weight...), or that Blender
+    reserves on the baked copies."""
     name = opts.attribute_name
     if plan.copies and name in copies.COPY_BUILTIN_NAMES:
         raise BakeInputError(f"'{name}' is an attribute Blender keeps on every mesh; choose "
@@ -166,10 +178,12 @@ def _check_name_is_free(plan: OutputPlan, opts: BakeOptions) -> None:
     if opts.output_mode == "COPIES":
         return
     for mesh in plan.in_place:
-        old = mesh.attributes.get(name)
-        if old is not None and old.data_type not in attributes.COLOR_TYPES:
-            raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
-                                 f"'{name}' ({old.data_type}); choose another attribute name")
+        for attr in (name, *opts.pass_names().values()):
+            old = mesh.attributes.get(attr)
+            if old is not None and old.data_type not in attributes.COLOR_TYPES:
+                raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
+                                     f"'{attr}' ({old.data_type}); choose another attribute "
+                                     "name")
 
 
 def _is_copy(obj) -> bool:
@@ -325,6 +339,12 @@ class BakeSession:
             settings = properties.core_settings(props) if props is not None else BakeSettings()
         if options is None:
             options = BakeOptions.from_props(props) if props is not None else BakeOptions()
+        if "ao" not in options.passes:
+            settings = dataclasses.replace(settings, ao_distance=0.0)  # no rays for it
+        elif settings.ao_distance <= 0:  # the world's, as Cycles
+            light = getattr(getattr(scene, "world", None), "light_settings", None)
+            settings = dataclasses.replace(
+                settings, ao_distance=float(getattr(light, "distance", 10.0)) or 10.0)
         self.settings = settings
         self.options = options
         self.window_manager = window_manager or bpy.context.window_manager
@@ -481,6 +501,7 @@ class BakeSession:
         name = opts.attribute_name
         warnings = list(self.extraction.warnings)
         backups = []  # attributes the new bake replaced, kept until everything is written
+        pass_backups: list = []  # (attribute, its backups) per pass
         try:
             result = self.job.result()
             if result.stats.get("ray_engine") not in (None, "embree"):
@@ -498,6 +519,10 @@ class BakeSession:
                     scene=self.scene, warnings=warnings,
                 )
                 written = [o.name for o in made]
+                if opts.passes:
+                    report.warn(warnings, report.COPY, "",
+                                "Passes are written in place only: baked copies carry the "
+                                "combined light (set Output to Color Attribute for passes)")
             else:
                 # Copies of an earlier Baked Copies bake of these objects go: the
                 # attribute on the originals replaces them (and they are shown again).
@@ -511,6 +536,14 @@ class BakeSession:
                     data_type=opts.data_type, exposure=opts.exposure_factor,
                     warnings=in_place_warnings, backups=backups,
                 ))
+                for key, attr in opts.pass_names().items():
+                    pass_backups.append((attr, []))
+                    attributes.write_corner_colors(
+                        self.extraction, result.corner_passes[key], name=attr,
+                        data_type=opts.data_type,
+                        exposure=1.0 if key == "ao" else opts.exposure_factor,
+                        warnings=[], backups=pass_backups[-1][1],
+                    )
                 # Instances, topology-changing modifiers, shared meshes: baked copies.
                 made = []
                 if self.plan.copies_only_where_needed:
@@ -537,12 +570,16 @@ class BakeSession:
                 viewport.assign_preview_material(made, name)
         except BaseException:
             try:
+                for attr, kept in reversed(pass_backups):
+                    attributes.rollback_backups(kept, attr)
                 attributes.rollback_backups(backups, name)
             except ReferenceError:
                 pass
             self.cancel()
             raise
         attributes.commit_backups(backups)
+        for _attr, kept in pass_backups:
+            attributes.commit_backups(kept)
         self.state = "FINISHED"
         self._close_job()
         if self.show_in_viewport:

@@ -19,6 +19,7 @@ from .direct import DirectLight
 from .element_light import ElementLight, Elements
 from .gather import FinalGather, HitTable
 from .gouraud import fill_hidden, vertex_average
+from .occlusion import ambient_occlusion
 from .prepare import Prepared
 from .raycast import RayEngine
 from .samples import Samples, element_vertex_samples, sample_edges
@@ -32,6 +33,7 @@ class Output:
     corner_radiance: np.ndarray  # (T, 3, 3) at each input corner
     element_vertex_radiance: np.ndarray  # (N, 3) at the element mesh's vertices
     stats: dict  # hidden_vertices, contact_elements, gather_rays, element_gather_rays
+    corner_passes: dict  # (T, 3, 3) each: light, direct, indirect (and ao)
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,7 @@ def final_gather(
     # progress moves forward across both gathers, in proportion to their points
     split = 0.7 + 0.3 * len(smp) / max(len(smp) + len(at), 1)
     rays0 = rays_cast()
-    direct_l, indirect, hmean = yield from _gather_at(
+    direct_l, indirect, hmean, sky = yield from _gather_at(
         gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f))
     if st.smoothing_passes > 0:
         indirect = smooth_indirect(
@@ -133,23 +135,46 @@ def final_gather(
     out = smp.emission + smp.reflectance * (direct_l + indirect)
     stats["gather_rays"] = rays_cast() - rays0
     cs = prep.corner_sample
-    corner = np.where(cs[..., None] >= 0, out[cs], 0.0)
+
+    def at_corners(values):
+        return np.where(cs[..., None] >= 0, values[cs], 0.0)
+
+    corner = at_corners(out)
+    passes = {
+        "light": at_corners(direct_l + indirect),
+        "direct": at_corners(smp.reflectance * (direct_l + sky)),
+        # (smoothing acts on all gathered light: what it leaves of the bounces)
+        "indirect": at_corners(smp.reflectance * np.maximum(indirect - sky, 0.0)),
+    }
+    if st.ao_distance > 0:
+        ao = np.zeros(len(smp))
+        dist = st.ao_distance / prep.scale
+
+        def occlusion(sl: slice, rng: np.random.Generator) -> None:
+            ao[sl] = ambient_occlusion(direct.engine, smp.position[sl], smp.normal[sl],
+                                       smp.geo_normal[sl], st.ao_rays, dist,
+                                       tuning.ray_offset, rng)
+
+        yield from chunks.run(len(smp), 2048, occlusion)
+        passes["ao"] = at_corners(np.repeat(ao[:, None], 3, axis=1))
     if len(at):
         esmp = element_vertex_samples(mesh, elements.reflectance, elements.emission,
                                       tuning.sample_nudge).subset(at)
         rays1 = rays_cast()
-        ed, ei, _ = yield from _gather_at(
+        ed, ei, _, _ = yield from _gather_at(
             gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f))
         stats["element_gather_rays"] = rays_cast() - rays1
         stats["element_gather_points"] = len(at)
         ev_rad[at] = esmp.emission + esmp.reflectance * (ed + ei)
-    return Output(corner, ev_rad, stats)
+    return Output(corner, ev_rad, stats, passes)
 
 
 def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done):
-    """(direct, indirect, harmonic mean hit distance) at samples, in chunks."""
+    """(direct, indirect, harmonic mean hit distance, sky part of indirect) at samples,
+    in chunks."""
     n = len(smp)
     direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+    sky = np.zeros((n, 3))
 
     def work(sl: slice, rng: np.random.Generator) -> None:
         got = gather.gather(
@@ -157,6 +182,7 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
             st.gather_rays, st.light_samples, rng,
         )
         direct[sl], indirect[sl], hmean[sl] = got.direct, got.indirect, got.hit_distance
+        sky[sl] = got.sky
 
     yield from chunks.run(n, 512, work, done)
-    return direct, indirect, hmean
+    return direct, indirect, hmean, sky

@@ -78,9 +78,10 @@ class Gathered:
     """What a gather found at each of m points."""
 
     direct: np.ndarray  # (m, 3) E_direct / π, emitters seen by the gather included
-    indirect: np.ndarray  # (m, 3) gathered radiance that is not direct light
+    indirect: np.ndarray  # (m, 3) the rest of what the gather brings: bounces and sky
     hit_distance: np.ndarray  # (m,) harmonic mean distance of the gather hits
     rows: np.ndarray  # (m, rays) HitTable row of what each gather ray hit
+    sky: np.ndarray  # (m, 3) the part of ``indirect`` that is sky seen directly
 
 
 @dataclass
@@ -139,10 +140,10 @@ class _Gather:
     def _parts(self, p, n, ng, rays, light_samples, rng, nested: bool) -> Gathered:
         """``nested``: a gather from gather hits, which re-evaluates nothing it hits."""
         e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=rays)
-        indirect, emitted, inv_d, rows = self._gather(p, n, ng, rays, light_samples, rng,
-                                                      nested)
+        indirect, emitted, inv_d, rows, sky = self._gather(p, n, ng, rays, light_samples, rng,
+                                                           nested)
         hit_distance = 1.0 / np.maximum(inv_d, 1e-12)
-        return Gathered(e_direct / np.pi + emitted, indirect, hit_distance, rows)
+        return Gathered(e_direct / np.pi + emitted, indirect, hit_distance, rows, sky)
 
     def _exact(self, rays: _Rays, rng: np.random.Generator) -> list:
         """(rays, their radiance) where the interpolated value is replaced."""
@@ -154,11 +155,12 @@ class _Gather:
         return np.zeros((m, 3))
 
     def _gather(self, p, n, ng, count, light_samples, rng, nested):
-        """(gathered radiance, MIS-weighted emission seen, mean 1/distance, hit rows)."""
+        """(gathered radiance, MIS-weighted emission seen, mean 1/distance, hit rows, the
+        part of the gathered radiance that is sky)."""
         m = len(p)
         if count <= 0 or m == 0:
             z = np.zeros((m, 3))
-            return z, z.copy(), np.zeros(m), np.zeros((m, 0), np.int64)
+            return z, z.copy(), np.zeros(m), np.zeros((m, 0), np.int64), z.copy()
         rays = self._cast(p, n, ng, count, rng)
         exact = [] if nested else self._exact(rays, rng)
         emitted = self._emitted(rays, n, light_samples, m)
@@ -167,9 +169,9 @@ class _Gather:
             mean += sum_rows(k // count, val, m)
         mean /= count
         np.maximum(mean, 0.0, out=mean)  # 1 - u - v can round a hair below 0
-        self._add_sky(rays, mean, m)
+        sky = self._add_sky(rays, mean, m)
         inv_t = np.reciprocal(np.maximum(rays.dist, 1e-12)).reshape(m, count).mean(axis=1)
-        return mean, emitted, inv_t.astype(float), rays.row.reshape(m, count)
+        return mean, emitted, inv_t.astype(float), rays.row.reshape(m, count), sky
 
     def _cast(self, p, n, ng, count, rng) -> _Rays:
         m = len(p)
@@ -225,16 +227,23 @@ class _Gather:
             emitted = sum_rows(k // count, self.emission[jk] * wgt[:, None], m) / count
         return emitted
 
-    def _add_sky(self, rays: _Rays, mean: np.ndarray, m: int) -> None:
-        """Add what escaping rays see: the uniform sky and the environment map."""
+    def _add_sky(self, rays: _Rays, mean: np.ndarray, m: int) -> np.ndarray:
+        """Add to ``mean`` what escaping rays see, the uniform sky and the environment
+        map; returns that part on its own."""
+        sky = np.zeros((m, 3))
         if self.sky.any() or self.environment is not None:
             escaped = rays.row == self.hits.sky  # not those below the surface: never cast
             if self.sky.any():
-                mean += escaped.reshape(m, rays.count).mean(axis=1)[:, None] * self.sky
+                uniform = escaped.reshape(m, rays.count).mean(axis=1)[:, None] * self.sky
+                mean += uniform
+                sky += uniform
             if self.environment is not None:
                 k = np.flatnonzero(escaped)
-                mean += sum_rows(k // rays.count, self.environment.lookup(rays.d[k]), m) / (
+                seen = sum_rows(k // rays.count, self.environment.lookup(rays.d[k]), m) / (
                     rays.count)
+                mean += seen
+                sky += seen
+        return sky
 
 
 class SkyGather(_Gather):

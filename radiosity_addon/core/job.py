@@ -269,6 +269,7 @@ class BakeJob:
             element_vertex_radiance=out.element_vertex_radiance,
             element_radiance=sh.L[:, 0] + self.elements.emission,
             stats=self.stats,
+            corner_passes=out.corner_passes,
         )
 
     # -- helpers -----------------------------------------------------------------------

@@ -39,6 +39,9 @@ class BakeSettings:
     crease_angle: float = 0.017453
     seed: int = 0
     threads: int = 0  # 0 = all cores
+    # ambient occlusion within this distance (scene units) as its own pass; 0 = none
+    ao_distance: float = 0.0
+    ao_rays: int = 256  # rays per output point for the occlusion pass
 
 
 @dataclass
@@ -58,6 +61,13 @@ class BakeResult:
     element_vertex_radiance: np.ndarray  # (N, 3)
     element_radiance: np.ndarray  # (E, 3)
     stats: dict = field(default_factory=dict)
+    # the corner values split up, each (T, 3, 3), for passes of their own:
+    #   "light": the light reaching the surface, without its own colour (what a white
+    #   surface would send back: E / π); "direct": albedo × the light straight from
+    #   lamps, emitters and sky; "indirect": albedo × the light from other surfaces, so
+    #   emission + direct + indirect = corner_radiance; "ao" (with ao_distance): the
+    #   open share of the hemisphere, in all three channels
+    corner_passes: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -411,3 +411,14 @@ def test_json_outcome_on_stdout(blends, tmp_path):
     proc = run_cli("bake", tmp_path / "missing.blend", "-o", out, "--json")
     doc = json.loads(proc.stdout)
     assert proc.returncode == 1 and "no such file" in doc["error"]
+
+
+def test_passes_option(blends, tmp_path):
+    out = tmp_path / "passes.blend"
+    proc = run_cli("bake", blends["lit"], "-o", out, "--passes", "light,ao", *FAST)
+    assert proc.returncode == 0, proc.stderr
+    check = run_py(CHECK_SCRIPT, out)
+    assert "ATTRS ['RadiosityBake', 'RadiosityBake_AO', 'RadiosityBake_Light']" in check.stdout
+    assert "ACTIVE RadiosityBake" in check.stdout
+    proc = run_cli("bake", blends["lit"], "-o", out, "--passes", "light,glow")
+    assert_clean_error(proc, "unknown pass glow", code=2)

@@ -150,3 +150,47 @@ def test_the_job_runs_the_correction_unless_tuned_off():
         shifts.append(np.abs(job.light.shift).sum())
         assert (job.stats.get("corrected_elements", 0) > 0) == tuning.element_correction
     assert shifts[0] > 0 and shifts[1] == 0
+
+
+def test_passes_add_up_and_light_is_without_albedo():
+    """emission + direct + indirect = the combined value at every corner; the light pass
+    is what reaches the surface (the combined value without emission, over albedo); the
+    direct pass is the direct light alone (analytic here: a sun, nothing above)."""
+    from scenes import cornell_box
+
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.scene import SunLight
+
+    sc = cornell_box(cuts=2)
+    sc.lights = [SunLight(np.array([0.0, 0.0, 1.0]), np.array([2.0, 2.0, 2.0]))]
+    sc.sky = np.array([0.1, 0.2, 0.3])
+    res = bake(sc, BakeSettings(max_element_size=0.2, gather_rays=64, light_samples=16))
+    p = res.corner_passes
+    rho = np.asarray(sc.reflectance)[sc.tri_material][:, None, :]
+    emit = np.asarray(sc.emission)[sc.tri_material][:, None, :]
+    np.testing.assert_allclose(emit + p["direct"] + p["indirect"], res.corner_radiance,
+                               rtol=1e-12, atol=1e-12)
+    lit = rho > 0
+    np.testing.assert_allclose((p["light"] * rho)[np.broadcast_to(lit, p["light"].shape)],
+                               (res.corner_radiance - emit)[np.broadcast_to(
+                                   lit, p["light"].shape)], rtol=1e-9, atol=1e-12)
+    assert (p["indirect"] >= 0).all() and p["indirect"].sum() > 0.05 * p["direct"].sum()
+    assert "ao" not in p
+
+
+def test_ambient_occlusion_under_a_ceiling_is_the_closed_form():
+    """Under an (effectively infinite) plane at height h, a cosine-weighted ray meets it
+    within distance D exactly when cos θ > h / D: the open share is (h / D)²."""
+    from radiosity_addon.core.job import bake
+
+    h, size = 0.2, 40.0
+    quads = [([(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], "white", 4),
+             ([(-size, -size, h), (-size, size, h), (size, size, h), (size, -size, h)],
+              "light", 1)]
+    sc = assemble(quads, {"white": ((RHO,) * 3, (0, 0, 0)), "light": ((0, 0, 0), (1, 1, 1))})
+    for distance in (0.1, 0.4, 1.0):
+        res = bake(sc, BakeSettings(max_element_size=2.0, refinement_passes=0, gather_rays=8,
+                                    light_samples=4, ao_distance=distance, ao_rays=1024))
+        floor = res.corner_passes["ao"][: len(sc.triangles) - 2, :, 0]
+        want = 1.0 if distance <= h else (h / distance) ** 2
+        assert floor.mean() == pytest.approx(want, abs=0.01), distance

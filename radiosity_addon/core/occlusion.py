@@ -1,0 +1,43 @@
+"""Ambient occlusion at points: the share of a cosine-weighted hemisphere that is open
+within a distance (no bpy). Cycles' Ambient Occlusion bake gives the same quantity."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import orthonormal_frames
+from .raycast import RayEngine
+from .sampling import cosine_hemisphere, stratified_2d
+
+PATTERNS = 32  # stratified direction patterns drawn per call
+
+
+def ambient_occlusion(
+    engine: RayEngine,
+    p: np.ndarray,  # (m, 3) points
+    n: np.ndarray,  # (m, 3) shading normals
+    ng: np.ndarray,  # (m, 3) surface normals (ray origins leave along them)
+    rays: int,
+    distance: float,  # normalised units
+    eps: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(m,) fraction of cosine-weighted rays that meet nothing within ``distance``; rays
+    that dip below the surface (a tilted shading normal) count as blocked."""
+    m = len(p)
+    if m == 0 or rays <= 0:
+        return np.ones(m)
+    npat = min(m, PATTERNS)
+    local = cosine_hemisphere(stratified_2d(rays, rng, npat)).astype(np.float32)
+    loc = np.take(local, rng.permutation(m) % npat, axis=0)  # (m, rays, 3)
+    t, s = orthonormal_frames(n)
+    phi = rng.random(m) * 2 * np.pi
+    c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    t, s = c * t + si * s, -si * t + c * s
+    frame = np.stack([t, s, n], axis=1).astype(np.float32)
+    d = np.matmul(loc, frame)  # (m, rays, 3)
+    up = np.einsum("mkj,mj->mk", d, ng.astype(np.float32)) > 0
+    start = np.repeat((p + ng * eps).astype(np.float32), rays, axis=0)
+    tfar = np.where(up.reshape(-1), np.float32(distance), np.float32(0))
+    blocked = engine.occluded(start, d.reshape(-1, 3), tfar).reshape(m, rays)
+    return (up & ~blocked).mean(axis=1)
