@@ -15,7 +15,7 @@ from ..core.arrays import sum_rows
 from ..core.errors import BakeInputError
 from . import report, viewport
 from .extract import Extraction, Target, is_read_only
-from .images import linear_to_srgb
+from .images import linear_to_srgb, srgb_to_linear
 
 COLOR_TYPES = ("FLOAT_COLOR", "BYTE_COLOR")
 _TMP_SUFFIX = ".radiosity_tmp"
@@ -130,10 +130,24 @@ def _write_tmp(mesh, tmp: str, data_type: str, values: np.ndarray) -> None:
         attr.data.foreach_set("color", values.ravel())
 
 
+def dither_to_bytes(values: np.ndarray, loop_verts: np.ndarray) -> np.ndarray:
+    """Linear RGBA ``values`` (per corner) moved by up to half an 8-bit sRGB step, so that
+    Blender's rounding to bytes leaves no bands on smooth gradients: the error stays
+    below one step and averages out over neighbouring vertices. The offset is a
+    low-discrepancy (golden-ratio) sequence over the vertex index, the same for every
+    corner of a vertex (no seams) and the same on every bake."""
+    phase = (np.asarray(loop_verts, np.float64) * 0.6180339887498949) % 1.0
+    offset = ((phase - 0.5) / 255.0)[:, None]
+    out = values.copy()
+    rgb = np.clip(out[:, :3].astype(np.float64), 0.0, 1.0)
+    out[:, :3] = srgb_to_linear(np.clip(linear_to_srgb(rgb) + offset, 0.0, 1.0))
+    return out
+
+
 def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
                         data_type: str = "FLOAT_COLOR", exposure: float = 1.0,
                         warnings: list[str] | None = None,
-                        backups: list | None = None) -> list[str]:
+                        backups: list | None = None, dither: bool = False) -> list[str]:
     """Store ``corner_radiance`` (T, 3, 3) as a CORNER colour attribute ``name`` on every
     receiving target that can hold it in place; returns the names of the meshes written.
 
@@ -190,6 +204,8 @@ def write_corner_colors(extraction: Extraction, corner_radiance, *, name: str,
         seen.add(t.mesh_key)
         values = corner_values(t, cr, exposure)
         check_storable(values)
+        if dither and data_type == "BYTE_COLOR":
+            values = dither_to_bytes(values, t.loop_verts)
         plans.append((mesh, values))
 
     # 2. Write into temporary attributes; on any failure remove them all.

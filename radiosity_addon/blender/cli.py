@@ -167,6 +167,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help=_prop_help("copies_collection"))
     output.add_argument("--preview-material", action=argparse.BooleanOptionalAction,
                         default=None, help=_prop_help("preview_material"))
+    output.add_argument("--dither", dest="byte_dither", action=argparse.BooleanOptionalAction,
+                        default=None, help=_prop_help("byte_dither"))
     output.add_argument("--passes", metavar="LIST", type=_passes,
                         help="comma-separated passes to write beside the bake, each into "
                         "<attribute>_<Pass>: light (without the surface color), direct, "
@@ -364,7 +366,8 @@ def apply_overrides(props, ns) -> None:
                 raise CliError(f"--{name.replace('_', '-')}: {value[:20]!r}… is too long "
                                f"(at most {limit} bytes)")
             setattr(props, name, value)
-    for name in ("exposure", "include_lights", "include_world", "preview_material"):
+    for name in ("exposure", "include_lights", "include_world", "preview_material",
+                 "byte_dither"):
         value = getattr(ns, name)
         if value is not None:
             setattr(props, name, value)

@@ -89,6 +89,8 @@ def draw_output(layout, context) -> None:
     sub = col.column()
     sub.active = props.output_mode == "ATTRIBUTE"
     sub.prop(props, "data_type")
+    if props.data_type == "BYTE_COLOR":
+        sub.prop(props, "byte_dither")
     col.prop(props, "exposure")
     if props.output_mode == "COPIES":
         col.prop(props, "copies_collection", text="Collection")

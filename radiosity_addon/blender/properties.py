@@ -215,6 +215,12 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         name="Data Type", description="Precision of the color attribute",
         items=DATA_TYPE_ITEMS, default="FLOAT_COLOR",
     )
+    byte_dither: BoolProperty(
+        name="Dither",
+        description="Byte data: move each value by up to half an 8-bit step (a fixed "
+        "pattern over the vertices) so that smooth gradients do not band",
+        default=True,
+    )
     exposure: FloatProperty(
         name="Exposure",
         description="Brighten or darken the stored light, in stops (each +1 doubles it)",

@@ -60,6 +60,7 @@ class BakeOptions:
     include_world: bool = True
     copies_collection: str = DEFAULT_COPIES_COLLECTION
     preview_material: bool = True
+    byte_dither: bool = True  # BYTE_COLOR: dithered against banding
     passes: tuple = ()  # of PASS_SUFFIXES' keys: more attributes beside the bake
 
     @property
@@ -80,6 +81,7 @@ class BakeOptions:
             include_world=props.include_world,
             copies_collection=props.copies_collection.strip() or DEFAULT_COPIES_COLLECTION,
             preview_material=props.preview_material,
+            byte_dither=props.byte_dither,
             passes=tuple(k for k in PASS_SUFFIXES if getattr(props, f"pass_{k}")),
         )
 
@@ -534,7 +536,7 @@ class BakeSession:
                 written = list(attributes.write_corner_colors(
                     self.extraction, result.corner_radiance, name=name,
                     data_type=opts.data_type, exposure=opts.exposure_factor,
-                    warnings=in_place_warnings, backups=backups,
+                    warnings=in_place_warnings, backups=backups, dither=opts.byte_dither,
                 ))
                 for key, attr in opts.pass_names().items():
                     pass_backups.append((attr, []))
@@ -542,7 +544,7 @@ class BakeSession:
                         self.extraction, result.corner_passes[key], name=attr,
                         data_type=opts.data_type,
                         exposure=1.0 if key == "ao" else opts.exposure_factor,
-                        warnings=[], backups=pass_backups[-1][1],
+                        warnings=[], backups=pass_backups[-1][1], dither=opts.byte_dither,
                     )
                 # Instances, topology-changing modifiers, shared meshes: baked copies.
                 made = []

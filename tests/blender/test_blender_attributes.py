@@ -426,3 +426,30 @@ def test_clear_bake_everything():
     assert a.hide_viewport
     assert clear_bake(None, "RB") == 2
     assert not a.hide_viewport and "RB" not in a.data.attributes
+
+
+def test_byte_gradients_are_dithered_not_banded():
+    """A slow gradient over many vertices, stored in 8 bits: rounding alone makes long
+    flat runs (bands) whose error is up to half a step, the same sign for many vertices
+    in a row; dithered, every value stays within one step and the error averages out
+    over a few neighbours."""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=400, y_subdivisions=2, size=1.0)
+    strip = bpy.context.object
+    ex = _extract()
+    x = ex.scene.vertices[ex.scene.triangles][..., 0] + 0.5  # 0 .. 1 along the strip
+    srgb_ramp = 0.5 + 0.02 * x  # five 8-bit steps end to end
+    corners = np.repeat(srgb_to_linear(srgb_ramp)[..., None], 3, axis=-1)
+    write_corner_colors(ex, corners, name="Plain", data_type="BYTE_COLOR")
+    write_corner_colors(ex, corners, name="Dith", data_type="BYTE_COLOR", dither=True)
+    me = strip.data
+    xs = loop_world_positions(strip)[:, 0] + 0.5
+    true = 255 * (0.5 + 0.02 * xs)
+    order = np.argsort(xs, kind="stable")
+    for name, banded in (("Plain", True), ("Dith", False)):
+        err = (255 * read(me, name, "color_srgb")[:, 0] - true)[order]
+        assert np.abs(err).max() < (0.5 if banded else 1.0) + 0.01
+        window = np.convolve(err, np.ones(24) / 24, mode="valid")  # about 8 vertices
+        if banded:
+            assert np.abs(window).max() > 0.4  # whole runs off by the same amount
+        else:
+            assert np.abs(window).max() < 0.25 and abs(err.mean()) < 0.05
