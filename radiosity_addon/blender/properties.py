@@ -72,8 +72,9 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     light_samples: IntProperty(
         name="Light Samples",
-        description="Shadow rays per baked point towards each light and emissive surface. "
-        "More gives smoother soft shadows",
+        description="Shadow rays per baked point towards the emissive surfaces and towards "
+        "the lamp that lights it most; the other lamps get rays in proportion to what "
+        "they give it. More gives smoother soft shadows",
         default=_D.light_samples, min=1, soft_max=2048, max=16384,
     )
     gather_rays: IntProperty(

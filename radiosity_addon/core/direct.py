@@ -3,6 +3,10 @@
 Emitters are sampled by area in proportion to their power, stratified per receiver, and
 weighted by the balance heuristic against a cosine-weighted gather of ``mis_gather``
 rays (Veach 1995) so that neither small bright lights nor large dim ones are noisy.
+Light sources get a point's shadow rays in proportion to what each would give it
+unshadowed, the brightest all of them (at least one ray each, every estimate unbiased):
+a lamp behind the point or far away costs a ray, not ``samples`` of them, so many lamps
+cost about what one does.
 Irradiance E is in W/m²; a Lambertian receiver reflects L = ρ E / π.
 """
 
@@ -87,6 +91,44 @@ def _offset_origin(points: np.ndarray, geo_normal: np.ndarray, eps: float) -> np
     return points + geo_normal * eps
 
 
+def unshadowed(light, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(m,) luminance of the irradiance ``light`` would give points ``p`` (normals ``n``)
+    with nothing in the way: cheap, for sharing shadow rays, not for the result."""
+    if isinstance(light, SunLight):
+        d = normalize(np.asarray(light.direction, float))
+        spread = np.sin(light.angle / 2)  # a wide sun still reaches past the horizon
+        cos = np.einsum("ij,j->i", n, d)  # (einsum: no BLAS threads for a product this thin)
+        return luminance(np.asarray(light.irradiance, float)) * np.maximum(cos + spread, 0)
+    if isinstance(light, AreaLight):
+        au, av = np.asarray(light.axis_u, float), np.asarray(light.axis_v, float)
+        c = np.asarray(light.center, float)
+        pts = [c] + [c + 0.5 * (su * light.size_u * au + sv * light.size_v * av)
+                     for su in (-1, 1) for sv in (-1, 1)]
+        area = light.size_u * light.size_v
+        nl = normalize(np.asarray(light.normal, float))
+        total = np.zeros(len(p))
+        for y in pts:  # the centre and the corners: a light close by is not a point
+            d = y - p
+            r2 = np.einsum("ij,ij->i", d, d)
+            r = np.sqrt(r2)
+            cos_r = np.maximum(np.einsum("ij,ij->i", d, n) / np.maximum(r, 1e-30), 0)
+            cos_l = np.maximum(-np.einsum("ij,j->i", d, nl) / np.maximum(r, 1e-30), 0)
+            total += cos_r * cos_l / np.maximum(r2, area)
+        return luminance(np.asarray(light.radiance, float)) * area * total / len(pts)
+    d = np.asarray(light.position, float) - p
+    r2 = np.einsum("ij,ij->i", d, d)
+    r = np.sqrt(r2)
+    w = d / np.maximum(r, 1e-30)[:, None]
+    cos = np.einsum("ij,ij->i", w, n)
+    if light.radius > 0:  # a sphere light is seen past the horizon by its radius
+        cos = cos + light.radius / np.maximum(r, light.radius)
+    e = luminance(np.asarray(light.intensity, float)) * np.maximum(cos, 0) / np.maximum(
+        r2, light.radius**2 + 1e-30)
+    if isinstance(light, SpotLight):
+        e = e * spot_factor(light, -w)
+    return e
+
+
 def smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
@@ -104,11 +146,13 @@ def spot_factor(light: SpotLight, to_point: np.ndarray) -> np.ndarray:
 class DirectLight:
     """Irradiance at points from emitting elements and light sources."""
 
-    def __init__(self, engine: RayEngine, emitters: Emitters, lights: list, eps: float):
+    def __init__(self, engine: RayEngine, emitters: Emitters, lights: list, eps: float,
+                 share_samples: bool = True):
         self.engine = engine
         self.emitters = emitters
         self.lights = lights
         self.eps = eps
+        self.share_samples = share_samples  # False: every light gets ``samples`` rays
 
     def irradiance(
         self,
@@ -128,8 +172,26 @@ class DirectLight:
             p = points[sl]
             if include_emitters and len(self.emitters):
                 out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng, mis_gather)
+            if self.share_samples and len(self.lights) > 1:
+                out[sl] += self._shared(p, normals[sl], geo_normals[sl], samples, rng)
+                continue
             for light in self.lights:
                 out[sl] += self._light(light, p, normals[sl], geo_normals[sl], samples, rng)
+        return out
+
+    def _shared(self, p, n, ng, samples, rng):
+        """All light sources at points ``p``: the one that gives a point the most light
+        gets ``samples`` shadow rays there, each other one in proportion to what it gives
+        next to that (rounded up to powers of two, at least one)."""
+        weight = np.stack([unshadowed(light, p, n) for light in self.lights], axis=1)
+        share = weight / np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
+        want = np.clip(np.ceil(samples * share), 1, samples)
+        count = np.minimum(2 ** np.ceil(np.log2(want)).astype(np.int64), samples)
+        out = np.zeros((len(p), 3))
+        for li, light in enumerate(self.lights):
+            for k in np.unique(count[:, li]):
+                idx = np.flatnonzero(count[:, li] == k)
+                out[idx] += self._light(light, p[idx], n[idx], ng[idx], int(k), rng)
         return out
 
     # -- emitting geometry -------------------------------------------------------------

@@ -211,7 +211,8 @@ class BakeJob:
             tu.ray_offset, self.rng, workers=self._workers(),
         )
         emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, el.emission)
-        direct = DirectLight(self.occluder, emitters, prep.scene.lights, tu.ray_offset)
+        direct = DirectLight(self.occluder, emitters, prep.scene.lights, tu.ray_offset,
+                             share_samples=tu.share_light_samples)
         self._sample_vertex = match_vertices(mesh, prep.samples.group,
                                              prep.samples.vertex_position)
         self.stats.update(

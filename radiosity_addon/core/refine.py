@@ -47,6 +47,7 @@ def refine_pass(
         Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, emit),
         prep.scene.lights,
         tuning.ray_offset,
+        share_samples=tuning.share_light_samples,
     )
     smp = element_vertex_samples(mesh, rho, emit, tuning.sample_nudge)
     lum = np.zeros(len(smp))

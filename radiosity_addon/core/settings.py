@@ -25,8 +25,9 @@ class BakeSettings:
     convergence: float = 1e-4
     max_shots: int = 0  # 0 = no limit
     time_limit: float = 0.0  # seconds, 0 = no limit
-    # shadow rays per output point and emitter group. 1024, not 512: the direct light's
-    # noise is most of the error, and shadow rays are the bake's cheapest
+    # shadow rays per output point for the emitters and for the lamp that gives it the
+    # most light (the others in proportion). 1024, not 512: the direct light's noise is
+    # most of the error, and shadow rays are the bake's cheapest
     light_samples: int = 1024
     # final-gather rays per output point (indirect light). 1024, not 512: less noise in
     # the bounce light, and a better speed-up over Cycles at equal error

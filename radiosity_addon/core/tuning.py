@@ -33,3 +33,4 @@ class Tuning:
     # stages that can be switched off (for tests that show what each is for)
     element_correction: bool = True  # area-average direct light of uneven elements
     contact_handling: bool = True  # fill hidden vertices; evaluate gather hits on contacts
+    share_light_samples: bool = True  # lights share shadow rays by their contribution

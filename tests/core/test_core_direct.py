@@ -1,5 +1,7 @@
 """Direct light at vertices against closed forms."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scenes import grid_quad, uv_sphere
@@ -387,3 +389,42 @@ def test_corners_follow_the_mesh_shading_by_default(smooth):
         np.testing.assert_array_equal(left[both], right_of_prev[both])
     else:
         assert np.all(np.abs(left[both] / right_of_prev[both] - 1) > 0.02)
+
+
+def test_many_lamps_share_the_shadow_rays_without_bias():
+    """Eight lamps over a floor, each lighting mostly the part under it: shared in
+    proportion to what each gives, a point's shadow rays go to the lamps that light it,
+    so the bake casts far fewer rays for about the same noise, and no bias."""
+    from radiosity_addon.core.tuning import Tuning
+
+    sc = floor(size=4.0, cuts=24)
+    rng = np.random.default_rng(5)
+    sc.lights = [PointLight(np.array([x, y, 0.4]), np.array([1.0, 1.0, 1.0]), radius=0.05)
+                 for x, y in rng.uniform(-1.6, 1.6, (8, 2))]
+    quick = BakeSettings(max_element_size=0.5, refinement_passes=0, gather_rays=16,
+                         light_samples=32, hemicube_resolution=16)
+    ref = bake(sc, replace(quick, light_samples=2048), tuning=Tuning(share_light_samples=False))
+    want = ref.corner_radiance[..., 0]
+    from radiosity_addon.core.raycast import EmbreeEngine
+
+    shadow_rays = []
+
+    class Counted(EmbreeEngine):  # shadow rays are the occlusion queries
+        def occluded(self, origins, dirs, tfar):
+            shadow_rays.append(int(np.count_nonzero(tfar > 0)))
+            return super().occluded(origins, dirs, tfar)
+
+    got = {}
+    for share in (False, True):
+        shadow_rays.clear()
+        runs = [bake(sc, replace(quick, seed=s), tuning=Tuning(share_light_samples=share),
+                     engine_factory=Counted) for s in range(3)]
+        rays = sum(shadow_rays) / len(runs)
+        err = np.sqrt(np.mean([np.mean((r.corner_radiance[..., 0] / want - 1) ** 2)
+                               for r in runs]))
+        bias = np.mean([r.corner_radiance[..., 0] for r in runs], axis=0).mean() / want.mean()
+        got[share] = rays, err, bias
+    (rays_all, err_all, bias_all), (rays_shared, err_shared, bias_shared) = got[False], got[True]
+    assert rays_shared < 0.5 * rays_all, got
+    assert err_shared < 1.2 * err_all, got
+    assert abs(bias_shared - 1) < 0.01 and abs(bias_all - 1) < 0.01, got
