@@ -10,9 +10,9 @@ _registered_modules = []
 
 
 def _modules():
-    from .blender import operators, panels, properties
+    from .blender import export, operators, panels, properties
 
-    return (properties, operators, panels)
+    return (properties, operators, panels, export)
 
 
 def register():
