@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.errors import BakeInputError
 from . import report, viewport
-from .attributes import COLOR_TYPES, check_exposure, check_name, check_storable
+from .attributes import COLOR_TYPES, check_exposure, check_name, check_storable, corner_values
 from .extract import Extraction, is_read_only, resolve
 
 COPY_TAG = "radiosity_bake_copy"  # on a copy: the bake (attribute) name
@@ -100,18 +100,64 @@ def _remove_copy(obj) -> None:
         bpy.data.meshes.remove(mesh)
 
 
+def _source_mesh(t, corner_radiance, exposure: float, name: str):
+    """A copy of the evaluated mesh of occurrence ``t`` (its faces, UV maps, materials and
+    attributes, modifiers applied) with the bake as a CORNER attribute ``name``; None when
+    that mesh is not the one the bake saw (an instance made inside a node tree)."""
+    import bpy
+
+    src = resolve(bpy.data.objects, t.object_key)
+    if src is None:
+        return None
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    me = bpy.data.meshes.new_from_object(src.evaluated_get(depsgraph),
+                                         preserve_all_data_layers=True, depsgraph=depsgraph)
+    if len(me.loops) != t.loop_count:
+        bpy.data.meshes.remove(me)
+        return None
+    for attr in [a for a in me.attributes if a.name == name]:
+        me.attributes.remove(attr)
+    attr = me.color_attributes.new(name, "FLOAT_COLOR", "CORNER")
+    if attr is None:
+        bpy.data.meshes.remove(me)
+        raise BakeInputError(f"Attribute name {name!r} is taken by Blender itself; "
+                             "choose another name")
+    attr.data.foreach_set("color", corner_values(t, corner_radiance, exposure).ravel())
+    viewport.set_active_color(me, name)
+    return me
+
+
+def _carry_over(obj, src) -> None:
+    """The source's parent (placement kept) and custom properties onto its copy."""
+    matrix = obj.matrix_world.copy()
+    if src.parent is not None:
+        obj.parent = src.parent
+        obj.parent_type = src.parent_type
+        obj.matrix_world = matrix
+    for key in src.keys():
+        if key not in (COPY_TAG, SOURCE_TAG, HIDDEN_TAG, PREV_HIDE_TAG, "radiosity",
+                       "_RNA_UI") and key not in obj:
+            try:
+                obj[key] = src[key]
+            except (TypeError, ValueError):
+                pass  # a property type Blender will not copy this way
+
+
 def write_baked_copies(extraction: Extraction, result, *, name: str,
                        collection_name: str = "Radiosity Bake", exposure: float = 1.0,
                        only_needs_copy: bool = False, scene=None,
-                       warnings: list[str] | None = None) -> list:
-    """New objects carrying the refined element mesh with a POINT colour attribute ``name``.
+                       warnings: list[str] | None = None, topology: str = "REFINED") -> list:
+    """New objects carrying the bake of the occurrences that receive it.
 
-    One copy per receiving target (object occurrence; ``only_needs_copy`` limits it to the
-    targets that cannot be written in place).  A copy stays in its source's local space
-    with the source's world matrix, so it follows the same placement; materials and smooth
-    shading are carried over.  The replaced originals (the instancer, for instances) are
-    hidden in viewport and render, never deleted; ``clear_bake`` restores them.  Copies of
-    a previous bake with the same name are replaced.  Returns the new objects."""
+    ``topology`` REFINED: the refined element mesh with a POINT colour attribute ``name``
+    (its finer detail, new faces); SOURCE: the occurrence's own evaluated mesh (faces, UV
+    maps, materials, attributes) with a CORNER attribute, or the refined mesh where that
+    cannot be matched. One copy per receiving target (``only_needs_copy``: those that
+    cannot be written in place). A copy has its source's world matrix, parent and custom
+    properties. The replaced originals (the instancer, for instances) are hidden in
+    viewport and render, never deleted; ``clear_bake`` restores them. Copies of a previous
+    bake with the same name are replaced (and their names reused). Returns the new
+    objects."""
     import bpy
     from mathutils import Matrix
 
@@ -172,13 +218,28 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
     copies = []
     try:
         for t, m, local, tris, slots, smooth, colors in plans:
-            mats = [None if k is None else resolve(bpy.data.materials, k)
-                    for k in t.material_keys]
             base = f"{t.object_name}_{name}"
-            me = _build_mesh(base, local, tris, slots, smooth, colors, name, mats)
+            me = None
+            # (a flat transform cannot place the object's mesh: the refined one, in world
+            # space, stands in)
+            if topology == "SOURCE" and abs(np.linalg.det(t.matrix_world[:3, :3])) > 1e-12:
+                me = _source_mesh(t, result.corner_radiance, exposure, name)
+                if me is None:
+                    report.warn(warn, report.COPY, t.object_name,
+                                f"{t.label}: its mesh is made inside a node tree; the "
+                                "copy holds the refined mesh instead")
+                else:
+                    me.name = base
+            if me is None:
+                mats = [None if k is None else resolve(bpy.data.materials, k)
+                        for k in t.material_keys]
+                me = _build_mesh(base, local, tris, slots, smooth, colors, name, mats)
             obj = bpy.data.objects.new(base, me)
             copies.append(obj)
             obj.matrix_world = Matrix(m.tolist())
+            src = resolve(bpy.data.objects, t.instancer_key or t.object_key)
+            if src is not None and t.instancer_key is None:
+                _carry_over(obj, src)
             obj[COPY_TAG] = name
             obj[SOURCE_TAG] = (t.instancer_key or t.object_key)[0]
             coll.objects.link(obj)

@@ -92,6 +92,7 @@ def draw_output(layout, context) -> None:
     if props.data_type == "BYTE_COLOR":
         sub.prop(props, "byte_dither")
     col.prop(props, "exposure")
+    col.prop(props, "copies_topology")
     if props.output_mode == "COPIES":
         col.prop(props, "copies_collection", text="Collection")
         col.prop(props, "preview_material")

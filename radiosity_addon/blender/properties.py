@@ -232,10 +232,25 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         description="Collection that receives the baked copies (replaced on every bake)",
         default=DEFAULT_COPIES_COLLECTION, maxlen=63,
     )
+    copies_topology: EnumProperty(
+        name="Copy Mesh",
+        description="What a baked copy is made of",
+        items=(
+            ("AUTO", "Automatic", "The object's own mesh for the copies an object needs "
+             "(instances, shared meshes, modifiers); the refined mesh with Output: Baked "
+             "Copies"),
+            ("SOURCE", "Object's Mesh", "The object's own faces, UV maps and materials "
+             "(modifiers applied), with the bake as a corner color attribute"),
+            ("REFINED", "Refined Mesh", "The finer mesh the bake was solved on: sharper "
+             "light detail, new faces, no UV maps"),
+        ),
+        default="AUTO",
+    )
     preview_material: BoolProperty(
         name="Preview Material",
-        description="Give the baked copies an emission material that shows the baked light "
-        "in Material Preview and Rendered mode",
+        description="Output: Baked Copies: give the copies an emission material that shows "
+        "the baked light in Material Preview and Rendered mode (copies an object needs "
+        "with Output: Color Attribute keep its materials)",
         default=True,
     )
 

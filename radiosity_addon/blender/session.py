@@ -61,6 +61,7 @@ class BakeOptions:
     copies_collection: str = DEFAULT_COPIES_COLLECTION
     preview_material: bool = True
     byte_dither: bool = True  # BYTE_COLOR: dithered against banding
+    copies_topology: str = "AUTO"  # SOURCE, REFINED, AUTO (refined for Output: Copies)
     passes: tuple = ()  # of PASS_SUFFIXES' keys: more attributes beside the bake
 
     @property
@@ -82,6 +83,7 @@ class BakeOptions:
             copies_collection=props.copies_collection.strip() or DEFAULT_COPIES_COLLECTION,
             preview_material=props.preview_material,
             byte_dither=props.byte_dither,
+            copies_topology=props.copies_topology,
             passes=tuple(k for k in PASS_SUFFIXES if getattr(props, f"pass_{k}")),
         )
 
@@ -138,7 +140,8 @@ class OutputPlan:
     in_place: tuple  # original meshes that hold the result (or, while baking, the preview)
     copies: bool  # some occurrences (all, with Output: Baked Copies) get baked copies
     copies_only_where_needed: bool  # Output: Color Attribute, with some copies needed
-    copy_triangles: np.ndarray | None  # (T,) core triangles shown by a baked copy
+    copy_triangles: np.ndarray | None  # (T,) core triangles a refined copy shows
+    topology: str  # of the copies: SOURCE (the object's own mesh) or REFINED
 
     @classmethod
     def of(cls, extraction, options: BakeOptions) -> OutputPlan:
@@ -150,13 +153,19 @@ class OutputPlan:
             if mesh is not None and mesh not in meshes:
                 meshes.append(mesh)
         all_copies = options.output_mode == "COPIES"
+        topology = options.copies_topology
+        if topology == "AUTO":  # copies asked for show the refined mesh; needed ones not
+            topology = "REFINED" if all_copies else "SOURCE"
         mask = None
         if all_copies or needed:
             mask = np.zeros(len(extraction.scene.triangles), bool)
             for t in receiving:
                 if all_copies or t.needs_copy:
                     mask[t.triangles()] = True
-        return cls(tuple(meshes), all_copies or needed, needed and not all_copies, mask)
+        if topology == "SOURCE":  # (a copy that falls back to refined uses the element
+            mask = None           # solution's smooth values there)
+        return cls(tuple(meshes), all_copies or needed, needed and not all_copies, mask,
+                   topology)
 
 
 def _target_objects(extraction) -> list:
@@ -518,7 +527,7 @@ class BakeSession:
                 made = copies.write_baked_copies(
                     self.extraction, result, name=name,
                     collection_name=opts.copies_collection, exposure=opts.exposure_factor,
-                    scene=self.scene, warnings=warnings,
+                    scene=self.scene, warnings=warnings, topology=self.plan.topology,
                 )
                 written = [o.name for o in made]
                 if opts.passes:
@@ -553,7 +562,7 @@ class BakeSession:
                         self.extraction, result, name=name,
                         collection_name=opts.copies_collection,
                         exposure=opts.exposure_factor, only_needs_copy=True,
-                        scene=self.scene, warnings=warnings,
+                        scene=self.scene, warnings=warnings, topology=self.plan.topology,
                     )
                     # they are made: what the in-place writer said of them no longer holds
                     in_place_warnings = [w for w in in_place_warnings if w.kind != report.COPY]
@@ -568,7 +577,7 @@ class BakeSession:
                     if mesh.color_attributes.get(name) is not None:
                         viewport.set_active_color(mesh, name, render=False)
                         mesh.update()
-            if made and opts.preview_material:
+            if made and opts.preview_material and opts.output_mode == "COPIES":
                 viewport.assign_preview_material(made, name)
         except BaseException:
             try:

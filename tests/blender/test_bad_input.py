@@ -834,16 +834,19 @@ def test_failure_while_writing_the_result_changes_nothing(mode, fail_at, monkeyp
     twin.name = "Twin"
     twin.location = (5, 0, 0)
     scene.collection.objects.link(twin)
-    real = copies._build_mesh
     built = []
 
-    def flaky(*args, **kwargs):
-        built.append(1)
-        if len(built) == fail_at:
-            raise RuntimeError("out of memory while building")
-        return real(*args, **kwargs)
+    def flaky(real):  # the copies' meshes (refined, or the object's own) fail in turn
+        def build(*args, **kwargs):
+            built.append(1)
+            if len(built) == fail_at:
+                raise RuntimeError("out of memory while building")
+            return real(*args, **kwargs)
 
-    monkeypatch.setattr(copies, "_build_mesh", flaky)
+        return build
+
+    monkeypatch.setattr(copies, "_build_mesh", flaky(copies._build_mesh))
+    monkeypatch.setattr(copies, "_source_mesh", flaky(copies._source_mesh))
     before = scene_state()
     bake_fails("out of memory while building")
     assert_scene_same(before, scene_state())

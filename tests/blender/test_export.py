@@ -449,7 +449,7 @@ def test_only_the_bake_holders_are_exported(tmp_path):
     (copy,) = [o for o in bpy.data.objects if o.get(copies.COPY_TAG) == ATTR]
     assert copy.get(copies.SOURCE_TAG) == "Twin" and twin.get(copies.HIDDEN_TAG) == ATTR
     assert twin.data == floor.data and ATTR in twin.data.color_attributes
-    assert copy.data.color_attributes[ATTR].domain == "POINT"
+    assert copy.data.color_attributes[ATTR].domain == "CORNER"  # the object's own mesh
     bpy.ops.mesh.primitive_cube_add(location=(0, 5, 1))
     bystander = bpy.context.object
     bystander.name = "Bystander"

@@ -620,8 +620,8 @@ def test_summary_carries_structured_warnings_and_stats(addon):
     data = json.loads(json.dumps(summary.as_dict()))
     assert {"kind": "skipped", "subject": "Dots", "text": skipped.text} in data["warnings"]
     assert data["stats"]["rays"] > 0 and data["stats"]["elements"] == summary.elements
-    # only the twin's copy is gathered again at its element vertices, not the whole scene
-    assert 0 < data["stats"]["element_gather_points"] < data["stats"]["element_vertices"] / 2
+    # the twin's copy is its own mesh with the corner values: no second gather at all
+    assert "element_gather_points" not in data["stats"]
     assert floor.data.name in data["written"] and f"Twin_{ATTR}" in data["written"]
 
 
@@ -644,3 +644,39 @@ def test_status_bar_shows_percentage_and_time_left(addon):
     gathering = [(r, text) for stage, _, r, text in seen if stage == "gathering" and r]
     assert gathering, seen  # the longest stage says how long it still needs
     assert all(r > 0 and "left" in text and "%" in text for r, text in gathering)
+
+
+def test_a_needed_copy_keeps_what_a_pipeline_needs(addon):
+    """A linked duplicate cannot hold its own bake in place: its copy is its own mesh
+    (quads, UV map, materials), with its parent and custom properties, the bake as a
+    corner attribute; Copy Mesh: Refined Mesh gives the element mesh instead."""
+    scene, floor, _lamp = make_scene()
+    rig = bpy.data.objects.new("Rig", None)
+    scene.collection.objects.link(rig)
+    twin = floor.copy()
+    twin.name = "Twin"
+    twin.location = (5, 0, 0)
+    twin["asset_id"] = 42
+    scene.collection.objects.link(twin)
+    twin.parent = rig
+    bpy.context.view_layer.update()
+    where = twin.matrix_world.copy()
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    (copy,) = [o for o in bpy.data.objects if o.get("radiosity_source") == "Twin"]
+    me = copy.data
+    assert len(me.polygons) == len(twin.data.polygons) and me.polygons[0].loop_total == 4
+    assert [uv.name for uv in me.uv_layers] == [uv.name for uv in twin.data.uv_layers] != []
+    assert list(me.materials) == list(twin.data.materials)
+    assert copy.parent == rig and copy["asset_id"] == 42
+    assert np.allclose(np.array(copy.matrix_world), np.array(where))
+    assert me.color_attributes[ATTR].domain == "CORNER"
+    assert me.color_attributes.active_color_name == ATTR
+    # the same light as the floor would get there: the twin stands in the open, lit
+    vals = np.empty(len(me.loops) * 4, np.float32)
+    me.attributes[ATTR].data.foreach_get("color", vals)
+    assert vals.reshape(-1, 4)[:, :3].max() > 0
+    scene.radiosity.copies_topology = "REFINED"
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    (copy,) = [o for o in bpy.data.objects if o.get("radiosity_source") == "Twin"]
+    assert copy.data.color_attributes[ATTR].domain == "POINT"
+    assert len(copy.data.polygons) > 2 * len(twin.data.polygons)  # the element mesh
