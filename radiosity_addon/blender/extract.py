@@ -513,5 +513,9 @@ def _assign_write_modes(b: _Builder) -> None:
     if copies:
         shown = ", ".join(f"{t.label} ({t.copy_reason})" for t in copies[:5])
         more = f" and {len(copies) - 5} more" if len(copies) > 5 else ""
-        warn(b.warnings, COPY, "", f"{len(copies)} occurrence(s) need baked copies: {shown}{more}")
+        hint = ("; Apply Modifiers, then Bake puts the light into those with modifiers"
+                if any(t.copy_reason == "its modifiers change the topology" for t in copies)
+                else "")
+        warn(b.warnings, COPY, "",
+             f"{len(copies)} occurrence(s) need baked copies: {shown}{more}{hint}")
     b.target_data.clear()

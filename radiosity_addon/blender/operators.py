@@ -251,7 +251,67 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (RADIOSITY_OT_bake, RADIOSITY_OT_clear)
+def modifiers_to_apply(objects, depsgraph) -> tuple[list, list]:
+    """(objects whose modifiers change the topology and whose mesh is theirs alone,
+    those among them whose mesh other objects share too): a bake can only put the light
+    in place on the first kind once the modifiers are applied."""
+    own, shared = [], []
+    for obj in objects:
+        if obj.type != "MESH" or not any(m.show_render for m in obj.modifiers):
+            continue
+        evaluated = obj.evaluated_get(depsgraph).data
+        if (len(evaluated.loops), len(evaluated.polygons)) == (len(obj.data.loops),
+                                                               len(obj.data.polygons)):
+            continue  # the same corners: the bake goes in place already
+        (own if obj.data.users == 1 and obj.data.library is None else shared).append(obj)
+    return own, shared
+
+
+class RADIOSITY_OT_apply_and_bake(bpy.types.Operator):
+    """Apply the modifiers that change the topology of the meshes to bake (so that the
+    light goes into them, not into baked copies), then bake. One undo step takes both
+    back"""
+
+    bl_idname = "radiosity.apply_and_bake"
+    bl_label = "Apply Modifiers, then Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return RADIOSITY_OT_bake.poll(context) and context.mode == "OBJECT"
+
+    def execute(self, context):
+        from . import scope
+
+        props = context.scene.radiosity
+        objects = scope.collect_objects(context.scene, context.view_layer, props.scope,
+                                        collection=props.collection)
+        depsgraph = context.evaluated_depsgraph_get()
+        own, shared = modifiers_to_apply(objects, depsgraph)
+        for obj in own:
+            old = obj.data
+            mesh = bpy.data.meshes.new_from_object(obj.evaluated_get(depsgraph),
+                                                   preserve_all_data_layers=True,
+                                                   depsgraph=depsgraph)
+            obj.modifiers.clear()
+            obj.data = mesh
+            name = old.name
+            if old.users == 0:
+                bpy.data.meshes.remove(old)
+            mesh.name = name
+        if shared:
+            self.report({"WARNING"}, f"{len(shared)} object(s) share their mesh and keep "
+                        "their modifiers (they get baked copies): "
+                        + ", ".join(o.name for o in shared[:5]))
+        if own:
+            self.report({"INFO"}, f"Applied the modifiers of {len(own)} object(s): "
+                        + ", ".join(o.name for o in own[:5]))
+        if context.window is not None and not bpy.app.background:
+            return bpy.ops.radiosity.bake("INVOKE_DEFAULT")
+        return bpy.ops.radiosity.bake()
+
+
+CLASSES = (RADIOSITY_OT_bake, RADIOSITY_OT_clear, RADIOSITY_OT_apply_and_bake)
 
 
 def register() -> None:

@@ -26,6 +26,8 @@ def draw_main(layout, context) -> None:
     else:
         row.operator("radiosity.bake", text="Bake Radiosity", icon="LIGHT_SUN")
     col.operator("radiosity.clear", text="Clear Bake", icon="TRASH")
+    col.operator("radiosity.apply_and_bake", text="Apply Modifiers, then Bake",
+                 icon="MODIFIER")
 
     layout.separator()
     col = layout.column()

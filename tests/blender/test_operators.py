@@ -680,3 +680,23 @@ def test_a_needed_copy_keeps_what_a_pipeline_needs(addon):
     (copy,) = [o for o in bpy.data.objects if o.get("radiosity_source") == "Twin"]
     assert copy.data.color_attributes[ATTR].domain == "POINT"
     assert len(copy.data.polygons) > 2 * len(twin.data.polygons)  # the element mesh
+
+
+def test_apply_modifiers_then_bake_puts_the_light_in_place(addon):
+    scene, floor, lamp = make_scene()
+    sub = floor.modifiers.new("Subdivision", "SUBSURF")
+    sub.levels = sub.render_levels = 1
+    twin = lamp.copy()  # shares the emitter's mesh: keeps its modifier, gets a copy
+    twin.name = "Twin lamp"
+    twin.location = (3, 0, 1.5)
+    scene.collection.objects.link(twin)
+    twin.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    bpy.context.view_layer.update()
+    loops = len(floor.evaluated_get(bpy.context.evaluated_depsgraph_get()).data.loops)
+    assert loops > len(floor.data.loops)
+    assert bpy.ops.radiosity.apply_and_bake() == {"FINISHED"}
+    assert not floor.modifiers and len(floor.data.loops) == loops  # applied
+    assert ATTR in floor.data.color_attributes  # the light is in the floor itself
+    copies = [o.get("radiosity_source") for o in bpy.data.objects if o.get("radiosity_bake_copy")]
+    assert "Floor" not in copies and "Twin lamp" in copies
+    assert twin.modifiers  # shared mesh: left as it was
