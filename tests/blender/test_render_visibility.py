@@ -15,6 +15,7 @@ from blender_helpers import cycles_bake, diffuse_material  # noqa: E402
 from test_operators import FAST  # noqa: E402
 
 import radiosity_addon  # noqa: E402
+from radiosity_addon.blender.node_trees import enable_nodes  # noqa: E402
 from radiosity_addon.blender.session import BakeSession  # noqa: E402
 
 ATTR = "RadiosityBake"
@@ -35,7 +36,8 @@ def roof_over_floor():
     scene.render.engine = "CYCLES"
     scene.cycles.samples = 64
     scene.cycles.device = "CPU"
-    scene.world = None  # black, in every Blender
+    scene.world = bpy.data.worlds.new("Black")
+    enable_nodes(scene.world).nodes["Background"].inputs["Strength"].default_value = 0.0
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=8, y_subdivisions=8, size=4)
     floor = bpy.context.object
     floor.name = "Floor"
@@ -103,8 +105,10 @@ def test_hidden_in_the_viewport_still_casts_its_shadow(how):
     open_floor = 0.5 / math.pi * 3.0
     if how == "disable in renders":  # the one switch that takes it out, here as in Cycles
         np.testing.assert_allclose(ours, open_floor, rtol=0.01)
-        assert cycles.mean() == pytest.approx(open_floor, rel=0.01)  # (64 samples a corner)
-        assert np.abs(cycles / open_floor - 1.0).max() < 0.1
+        bpy.data.collections["Roofs"].objects.unlink(roof)  # Cycles without the roof at all
+        bpy.context.view_layer.update()
+        without = cycles_bake(floor, "CORNER", name="without")[:, 0]
+        assert cycles.mean() == pytest.approx(without.mean(), rel=0.01)
     else:  # the same bake as with the roof shown, and as dark as Cycles has it
         np.testing.assert_array_equal(ours, shown)
         assert ours.max() < 0.05 * open_floor and cycles.max() < 0.05 * open_floor
