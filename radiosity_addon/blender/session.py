@@ -342,7 +342,11 @@ class BakeSession:
         *,
         window_manager=None,
         show_in_viewport: bool = True,
+        engine_factory=None,
     ):
+        """``engine_factory``: the core's ray engines (default: Embree, else Blender's
+        BVH; see core.raycast.make_engine)."""
+        self.engine_factory = engine_factory
         self.scene = scene
         self.view_layer = view_layer or bpy.context.view_layer
         props = getattr(scene, "radiosity", None)
@@ -421,8 +425,11 @@ class BakeSession:
             _check_name_is_free(plan, opts)
             # baked copies show the refined mesh's vertices: gather at theirs as well
             copy_tris = plan.copy_triangles
+            engines = {} if self.engine_factory is None else {
+                "engine_factory": self.engine_factory}
             job = BakeJob(extraction.scene, self.settings,
-                          element_output=copy_tris if copy_tris is not None else False)
+                          element_output=copy_tris if copy_tris is not None else False,
+                          **engines)
         except BaseException:
             shown.restore()
             hidden.restore()

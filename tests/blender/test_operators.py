@@ -700,3 +700,21 @@ def test_apply_modifiers_then_bake_puts_the_light_in_place(addon):
     copies = [o.get("radiosity_source") for o in bpy.data.objects if o.get("radiosity_bake_copy")]
     assert "Floor" not in copies and "Twin lamp" in copies
     assert twin.modifiers  # shared mesh: left as it was
+
+
+def test_without_embree_the_report_says_the_bake_was_slow(addon):
+    """Where no embreex wheel exists, Blender's BVH casts the rays one at a time: the bake
+    still works and its report says why it took long."""
+    from radiosity_addon.blender import report
+    from radiosity_addon.blender.session import BakeSession
+    from radiosity_addon.core.raycast import BVHEngine
+
+    make_scene(light_samples=2, gather_rays=4, hemicube_resolution=8, convergence=0.05)
+    summary = BakeSession.from_context(
+        bpy.context, engine_factory=lambda corners, threads, indexed=None: BVHEngine(corners)
+    ).run()
+    assert summary.stats["ray_engine"] == BVHEngine.name
+    (slow,) = [w for w in summary.warnings if w.kind == report.ENGINE]
+    assert "Embree" in slow.text and "slower" in slow.text
+    plain = BakeSession.from_context(bpy.context).run()
+    assert not [w for w in plain.warnings if w.kind == report.ENGINE]
