@@ -36,7 +36,15 @@ def _format_error(exc: BaseException) -> str:
     return f"Radiosity bake failed: {type(exc).__name__}: {exc}"
 
 
-def _report_summary(op, summary) -> None:
+LAST_BAKE = "radiosity_last_bake"  # scene custom property: the last bake's summary, JSON
+
+
+def _report_summary(op, summary, scene) -> None:
+    """Report the summary, and keep it on the scene for scripts (and the saved file):
+    ``json.loads(scene["radiosity_last_bake"])`` is ``BakeSummary.as_dict()``."""
+    import json
+
+    scene[LAST_BAKE] = json.dumps(summary.as_dict())
     for warning in summary.warnings[:MAX_REPORTED_WARNINGS]:
         op.report({"WARNING"}, str(warning))
     if len(summary.warnings) > MAX_REPORTED_WARNINGS:
@@ -107,7 +115,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         finally:
             if interactive:
                 wm.progress_end()
-        _report_summary(self, summary)
+        _report_summary(self, summary, context.scene)
         return {"FINISHED"}
 
     # --- interactive ------------------------------------------------------------------
@@ -153,7 +161,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             if done:
                 summary = session.finish()
                 self._end(cancelled=False)
-                _report_summary(self, summary)
+                _report_summary(self, summary, session.scene)
                 return {"FINISHED"}
             now = time.perf_counter()
             if self._live_preview and pace.preview_due(now):

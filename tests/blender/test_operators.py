@@ -718,3 +718,14 @@ def test_without_embree_the_report_says_the_bake_was_slow(addon):
     assert "Embree" in slow.text and "slower" in slow.text
     plain = BakeSession.from_context(bpy.context).run()
     assert not [w for w in plain.warnings if w.kind == report.ENGINE]
+
+
+def test_the_operator_leaves_its_summary_for_scripts(addon):
+    import json
+
+    scene, floor, _lamp = make_scene()
+    assert "radiosity_last_bake" not in scene
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    done = json.loads(scene["radiosity_last_bake"])
+    assert done["attribute_name"] == ATTR and floor.data.name in done["written"]
+    assert done["stats"]["rays"] > 0 and isinstance(done["warnings"], list)
