@@ -243,6 +243,11 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
             obj[COPY_TAG] = name
             obj[SOURCE_TAG] = (t.instancer_key or t.object_key)[0]
             coll.objects.link(obj)
+            # also where the source is, so that what exports or hides a collection of
+            # the scene's takes the copy along (the instancer's, for an instance)
+            for c in (src.users_collection if src is not None else ()):
+                if c is not coll and c.library is None and obj.name not in c.objects:
+                    c.objects.link(obj)
     except BaseException:
         for obj in copies:
             _remove_copy(obj)

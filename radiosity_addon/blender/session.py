@@ -59,7 +59,7 @@ class BakeOptions:
     include_lights: bool = True
     include_world: bool = True
     copies_collection: str = DEFAULT_COPIES_COLLECTION
-    preview_material: bool = True
+    preview_material: bool = False
     byte_dither: bool = True  # BYTE_COLOR: dithered against banding
     copies_topology: str = "AUTO"  # SOURCE, REFINED, AUTO (refined for Output: Copies)
     passes: tuple = ()  # of PASS_SUFFIXES' keys: more attributes beside the bake

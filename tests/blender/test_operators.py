@@ -375,8 +375,14 @@ def test_baked_copies_then_rebake_then_clear(addon):
     assert copies and all(ATTR in o.data.color_attributes for o in copies)
     assert_same_state(floor_state, mesh_state(floor.data))  # originals untouched...
     assert floor.hide_viewport  # ...but hidden behind their copies
+    floor_copy = next(o for o in copies if o.get("radiosity_source") == "Floor")
+    assert list(floor_copy.data.materials) == list(floor.data.materials)  # its own
+    scene.radiosity.preview_material = True  # opt-in: an emission preview material
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    copies = list(bpy.data.collections[scene.radiosity.copies_collection].objects)
     mat = copies[0].data.materials[0]
-    assert mat.name.startswith("RadiosityBake Preview")  # emission preview material
+    assert mat.name.startswith("RadiosityBake Preview")
+    assert not floor.data.materials[0].name.startswith("RadiosityBake")  # originals keep
 
     # Baking again uses the originals (not the copies) and replaces the copies.
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
@@ -668,6 +674,7 @@ def test_a_needed_copy_keeps_what_a_pipeline_needs(addon):
     assert [uv.name for uv in me.uv_layers] == [uv.name for uv in twin.data.uv_layers] != []
     assert list(me.materials) == list(twin.data.materials)
     assert copy.parent == rig and copy["asset_id"] == 42
+    assert set(twin.users_collection) <= set(copy.users_collection)  # where its source is
     assert np.allclose(np.array(copy.matrix_world), np.array(where))
     assert me.color_attributes[ATTR].domain == "CORNER"
     assert me.color_attributes.active_color_name == ATTR
