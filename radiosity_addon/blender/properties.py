@@ -134,8 +134,9 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     element_budget: IntProperty(
         name="Max Elements",
         description="Upper limit on the number of pieces, protects against runaway "
-        "subdivision",
-        default=_D.element_budget, min=1, soft_max=2_000_000,
+        "subdivision (0 = automatic: 200,000, or twice the scene's triangles where it has "
+        "more)",
+        default=_D.element_budget, min=0, soft_max=2_000_000,
     )
     crease_angle: FloatProperty(
         name="Crease Angle",

@@ -118,6 +118,7 @@ class Prepared:
     patch_size: float
     min_size: float
     estimated_elements: int
+    element_budget: int  # most elements the refinement may grow the mesh to
 
 
 def prepare(
@@ -180,12 +181,20 @@ def prepare(
     corner_sample = by_vertex[tris]
     corner_sample[ok] = cs
     estimate = _estimate_elements(corners[valid], h)
-    if estimate > st.element_budget:
+    faces = int(valid.sum())
+    budget = st.element_budget or max(200_000, 2 * faces)
+    if faces > budget:
+        raise BakeInputError(
+            f"The scene has {faces:,} triangles, more than the element budget of "
+            f"{budget:,} (each is at least one element): raise the budget, or set it to "
+            "0 (automatic)"
+        )
+    if estimate > budget:
         need = estimate * tuning.bytes_per_element
         size = f"{need / 2**30:.1f} GiB" if need >= 2**30 else f"{need / 2**20:.0f} MiB"
         raise BakeInputError(
             f"The mesh would need about {estimate:,} elements (≈{size}), over the "
-            f"element budget of {st.element_budget:,}: raise the element size "
+            f"element budget of {budget:,}: raise the element size "
             "or the budget"
         )
     return Prepared(
@@ -208,6 +217,7 @@ def prepare(
         patch_size=h_patch,
         min_size=h_min,
         estimated_elements=estimate,
+        element_budget=budget,
     )
 
 

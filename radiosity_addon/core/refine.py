@@ -66,7 +66,7 @@ def refine_pass(
     floor = 0.02 * max(float(np.mean(lum)), 1e-30)
     jump = (v.max(axis=1) - v.min(axis=1)) / (v.max(axis=1) + floor)
     mark = (jump > settings.adaptive_threshold) & (mesh.size > 2 * prep.min_size)
-    room = (settings.element_budget - len(mesh)) // 3
+    room = (prep.element_budget - len(mesh)) // 3
     if room <= 0 or not mark.any():
         return Refined(mesh, False, rays)
     idx = np.nonzero(mark)[0]

@@ -19,7 +19,9 @@ class BakeSettings:
     min_element_size: float = 0.0  # adaptive subdivision stops here; 0 = element size / 8
     adaptive_threshold: float = 0.15  # relative jump between neighbours that splits them
     refinement_passes: int = 1  # solve → subdivide → re-solve rounds (0 = off)
-    element_budget: int = 200_000  # most elements the mesh may grow to
+    # most elements the mesh may grow to; 0 = automatic: 200,000, or twice the input's
+    # triangles where it has more (every triangle is at least one element)
+    element_budget: int = 0
     # stop when unshot power < this × the power first put in; lower than 1e-3 because a
     # sunlit outside can hold most of that power and is shot out first
     convergence: float = 1e-4

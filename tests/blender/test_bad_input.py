@@ -871,8 +871,8 @@ def test_flattened_object_with_a_singular_transform_bakes(capfd):
 def test_element_budget_is_refused_before_the_solve_with_the_figure():
     from scenes import cornell_box
 
-    with pytest.raises(BakeInputError, match=r"about [\d,]+ elements.*budget of 1,000"):
-        BakeJob(cornell_box(), BakeSettings(max_element_size=0.01, element_budget=1000))
+    with pytest.raises(BakeInputError, match=r"about [\d,]+ elements.*budget of 5,000"):
+        BakeJob(cornell_box(), BakeSettings(max_element_size=0.01, element_budget=5000))
     scene, floor, lamp = make_scene(element_budget=100, max_element_size=0.05)
     paint(floor.data, ATTR, "FLOAT_COLOR", "CORNER")
     before = scene_state()

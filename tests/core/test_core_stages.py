@@ -194,3 +194,25 @@ def test_ambient_occlusion_under_a_ceiling_is_the_closed_form():
         floor = res.corner_passes["ao"][: len(sc.triangles) - 2, :, 0]
         want = 1.0 if distance <= h else (h / distance) ** 2
         assert floor.mean() == pytest.approx(want, abs=0.01), distance
+
+
+def test_a_big_level_is_not_refused_for_its_triangles():
+    """Every input triangle is at least one element: the automatic budget grows with the
+    scene (twice its triangles past 100,000), so 250,000 triangles prepare by default; an
+    explicit budget below the triangle count says so instead of blaming the element size."""
+    from scenes import grid_quad
+
+    from radiosity_addon.core.errors import BakeInputError
+
+    v, t = grid_quad([(0, 0, 0), (10, 0, 0), (10, 10, 0), (0, 10, 0)], 354)
+    sc = assemble([([(0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)], "light", 1)],
+                  {"light": ((0, 0, 0), (1, 1, 1))})
+    sc.vertices = np.concatenate([v, sc.vertices])
+    sc.triangles = np.concatenate([t, sc.triangles + len(v)])
+    sc.tri_material = np.zeros(len(sc.triangles), np.int64)
+    sc.reflectance, sc.emission = np.array([[0.5] * 3]), np.array([[1.0] * 3])
+    assert len(sc.triangles) > 250_000
+    prep = prepare(sc, BakeSettings())
+    assert prep.element_budget == 2 * len(sc.triangles)
+    with pytest.raises(BakeInputError, match=r"has [\d,]+ triangles.*budget of 100,000"):
+        prepare(sc, BakeSettings(element_budget=100_000))
