@@ -27,7 +27,7 @@ class Tuning:
     # relative spread of an element's vertex direct light that earns an area correction
     element_spread: float = 0.1
     # peak memory per element, for the estimate shown before a bake
-    bytes_per_element: int = 1200
+    bytes_per_element: int = 1600
     # bright parts of an environment map taken out as sun lights, at most
     max_suns: int = 16
     # stages that can be switched off (for tests that show what each is for)
