@@ -11,6 +11,6 @@ if [[ "${1:-}" == "--bpy" ]]; then
     setup=(--bpy "${2:?--bpy needs a version}"); shift 2
 fi
 venv="$(scripts/setup.sh --print-venv "${setup[@]}")"
-[[ -x "$venv/bin/python" && -f "$venv/.radiosity-bpy" ]] || scripts/setup.sh "${setup[@]}"
+scripts/setup.sh "${setup[@]}"  # a no-op when the venv matches its requirements
 "$venv/bin/ruff" check .
 exec "$venv/bin/python" -m pytest -q tests "$@"
