@@ -249,9 +249,9 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     preview_material: BoolProperty(
         name="Preview Material",
-        description="Output: Baked Copies: give the copies an emission material that shows "
-        "the baked light in Material Preview and Rendered mode, instead of their own "
-        "(copies an object needs with Output: Color Attribute always keep theirs)",
+        description="Output: Baked Copies: show the copies with an emission material that "
+        "shows the baked light in Material Preview and Rendered mode, on top of their own "
+        "(object-linked slots; the mesh keeps its materials)",
         default=False,
     )
 

@@ -166,10 +166,15 @@ def ensure_preview_material(attribute_name: str):
 
 
 def assign_preview_material(objects, attribute_name: str) -> None:
-    """Replace the materials of ``objects`` (baked copies) by the preview material."""
+    """Show ``objects`` (baked copies) with the preview material, on top of their own:
+    every slot is linked to the object and holds the preview, while the mesh keeps its
+    materials (what exporters read; linking the slots back to Data shows them again)."""
     mat = ensure_preview_material(attribute_name)
     for obj in objects:
         if obj.type != "MESH":
             continue
-        obj.data.materials.clear()
-        obj.data.materials.append(mat)
+        if not obj.material_slots:
+            obj.data.materials.append(None)
+        for slot in obj.material_slots:
+            slot.link = "OBJECT"
+            slot.material = mat

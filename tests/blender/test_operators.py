@@ -380,9 +380,12 @@ def test_baked_copies_then_rebake_then_clear(addon):
     scene.radiosity.preview_material = True  # opt-in: an emission preview material
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     copies = list(bpy.data.collections[scene.radiosity.copies_collection].objects)
-    mat = copies[0].data.materials[0]
-    assert mat.name.startswith("RadiosityBake Preview")
-    assert not floor.data.materials[0].name.startswith("RadiosityBake")  # originals keep
+    floor_copy = next(o for o in copies if o.get("radiosity_source") == "Floor")
+    slot = floor_copy.material_slots[0]
+    assert slot.link == "OBJECT" and slot.material.name.startswith("RadiosityBake Preview")
+    # on top of its own: the mesh (what exporters read) and the original keep theirs
+    assert list(floor_copy.data.materials) == list(floor.data.materials)
+    assert not floor.data.materials[0].name.startswith("RadiosityBake")
 
     # Baking again uses the originals (not the copies) and replaces the copies.
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
