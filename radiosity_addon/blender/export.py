@@ -1,20 +1,25 @@
-"""File ▸ Export ▸ Radiosity Bake glTF (.glb): the bake as COLOR_0, ready for a game engine.
+"""File ▸ Export ▸ Radiosity Bake glTF (.glb) and FBX (.fbx): the bake as the vertex
+colour (glTF COLOR_0, the first FBX colour layer), ready for a game engine.
 
 glTF vertex colours are linear like the bake but limited to [0, 1] (Blender's exporter
 stores them as normalised integers and clips, or in 4.2 wraps, anything above), while the
-bake is HDR. **Overbright** picks how the light above 1 travels:
+bake is HDR. FBX stores doubles, but engines import its vertex colours as 8-bit values, so
+both take the same encodings. **Overbright** picks how the light above 1 travels:
 
 - ``CLAMP``: ``min(value, 1)``; nothing to decode.
 - ``SCALE``: every colour divided by one factor ``s`` (the brightest channel of the file
-  becomes 1); ``s`` is in each node's ``extras["radiosity_color_scale"]`` and the engine
-  multiplies COLOR_0.rgb by it.
-- ``RGBM``: ``COLOR_0 = (rgb / (m·8), m)`` with ``m = max(rgb) / 8`` clamped to
+  becomes 1); ``s`` is the custom property ``radiosity_color_scale`` of each exported
+  object (glTF: the node's ``extras``; FBX: a user property of the model) and the engine
+  multiplies the colour's rgb by it.
+- ``RGBM``: ``colour = (rgb / (m·8), m)`` with ``m = max(rgb) / 8`` clamped to
   [1/255, 1] and rounded up to a multiple of 1/255 (exact in 8 bits); the engine decodes
   ``rgb · a · 8`` (light above 8 is clipped).
 
 Only what holds the bake is exported: meshes with the attribute in place and baked copies,
 never the originals a baked-copies bake hid. The scene is put back exactly afterwards,
-also when the export fails, and a failed export leaves no file behind.
+also when the export fails, and a failed export leaves no file behind. The two operators
+share that flow (``_BakeExport``); each brings its exporter, its options and the check
+of the file it wrote.
 """
 
 from __future__ import annotations
@@ -42,13 +47,21 @@ _ENCODED_SUFFIX = ".radiosity_export"  # the temporary encoded attribute
 _ASIDE_SUFFIX = ".radiosity_aside"  # an attribute renamed out of the way (see _Plan)
 _UNSET = object()
 
-OVERBRIGHT_ITEMS = (
-    ("CLAMP", "Clamp", "Clip the light to 0…1: what is brighter than 1 is lost"),
-    ("SCALE", "Scale", "Divide every color by one factor so that the brightest is 1; the "
-     "factor is in each node's extras as radiosity_color_scale (multiply it back)"),
-    ("RGBM", "RGBM", "RGB divided by a multiplier kept in alpha: decode rgb × a × 8 "
-     "(range up to 8)"),
-)
+
+
+def overbright_items(where: str) -> tuple:
+    """The Overbright choices; ``where`` says where SCALE's factor is in the file."""
+    return (
+        ("CLAMP", "Clamp", "Clip the light to 0…1: what is brighter than 1 is lost"),
+        ("SCALE", "Scale", "Divide every color by one factor so that the brightest is 1; "
+         f"the factor is {where} as radiosity_color_scale (multiply it back)"),
+        ("RGBM", "RGBM", "RGB divided by a multiplier kept in alpha: decode rgb × a × 8 "
+         "(range up to 8)"),
+    )
+
+
+OVERBRIGHT_ITEMS = overbright_items("in each node's extras")
+FBX_OVERBRIGHT_ITEMS = overbright_items("a user property of each exported object")
 
 
 class ExportError(Exception):
@@ -98,21 +111,26 @@ def decode_rgbm(rgba: np.ndarray, value_range: float = RGBM_RANGE) -> np.ndarray
 # --- the glTF exporter ----------------------------------------------------------------------
 
 
-def exporter_properties() -> dict:
-    """The options of ``bpy.ops.export_scene.gltf`` (id -> RNA property). The exporter is a
-    bundled add-on (io_scene_gltf2); enabled here when it is off, e.g. in the bpy module."""
+def _operator_properties(operator: str, addon: str, what: str) -> dict:
+    """The options (id -> RNA property) of ``bpy.ops.export_scene.<operator>``, a bundled
+    add-on's exporter; the add-on is enabled when it is off, e.g. in the bpy module."""
     try:
-        rna = bpy.ops.export_scene.gltf.get_rna_type()
+        rna = getattr(bpy.ops.export_scene, operator).get_rna_type()
     except Exception:  # noqa: BLE001 - not registered: try to enable it
         import addon_utils
 
         try:
-            addon_utils.enable("io_scene_gltf2", default_set=False)
-            rna = bpy.ops.export_scene.gltf.get_rna_type()
+            addon_utils.enable(addon, default_set=False)
+            rna = getattr(bpy.ops.export_scene, operator).get_rna_type()
         except Exception as exc:  # noqa: BLE001
-            raise ExportError("The glTF exporter (the bundled glTF 2.0 add-on) is not "
-                              "available in this Blender") from exc
+            raise ExportError(f"The {what} is not available in this Blender") from exc
     return {p.identifier: p for p in rna.properties}
+
+
+def exporter_properties() -> dict:
+    """The options of ``bpy.ops.export_scene.gltf`` (id -> RNA property)."""
+    return _operator_properties("gltf", "io_scene_gltf2",
+                                "glTF exporter (the bundled glTF 2.0 add-on)")
 
 
 def _enum_ids(prop) -> set:
@@ -214,6 +232,87 @@ def _exporter_message(exc: BaseException) -> str:
     return line.removeprefix("Error:").strip() or type(exc).__name__
 
 
+# --- the FBX exporter -----------------------------------------------------------------------
+
+
+def fbx_exporter_properties() -> dict:
+    """The options of ``bpy.ops.export_scene.fbx`` (id -> RNA property)."""
+    return _operator_properties("fbx", "io_scene_fbx", "FBX exporter (the bundled FBX add-on)")
+
+
+def fbx_exporter_options(props: dict, *, filepath: str, extras: bool) -> dict:
+    """Keyword arguments for ``bpy.ops.export_scene.fbx``: the selected meshes, whose first
+    colour layer is their active colour attribute, in linear values. Only options this
+    Blender's exporter has are passed (4.2-5.3 have the same):
+
+    - ``colors_type='LINEAR'``: the floats as Blender holds them, not sRGB-encoded (the
+      exporter writes doubles: no clipping, no rounding). Without it: refused.
+    - ``prioritize_active_color=True``: the active colour attribute becomes layer 0 (else
+      the first in the mesh's order); every other colour attribute follows as a further
+      layer, the exporter cannot leave them out. What it wrote is checked afterwards
+      (``check_fbx_colors``).
+    - ``use_mesh_modifiers=False``: the bake is per corner of the mesh itself (as glTF's
+      default ``export_apply=False``).
+    - ``use_custom_props`` with ``extras`` (SCALE): the objects' custom properties, so
+      ``radiosity_color_scale``, become user properties of their FBX models (a double).
+      Unity hands them to ``AssetPostprocessor.OnPostprocessGameObjectWithUserProperties
+      (go, names, values)``; Unreal keeps them as the imported asset's metadata with
+      *Import Meta Data* on; Blender's importer makes them custom properties again.
+    """
+    colors = props.get("colors_type")
+    if colors is None or "LINEAR" not in _enum_ids(colors):
+        raise ExportError("This Blender's FBX exporter cannot write linear vertex colors "
+                          "(no Colors ▸ Linear option): export glTF instead")
+    options = {"filepath": filepath, "use_selection": True, "colors_type": "LINEAR"}
+    if "prioritize_active_color" in props:
+        options["prioritize_active_color"] = True
+    if "use_mesh_modifiers" in props:
+        options["use_mesh_modifiers"] = False
+    if extras and "use_custom_props" in props:
+        options["use_custom_props"] = True
+    return options
+
+
+def _run_fbx_exporter(**options) -> set:
+    """The FBX exporter call (one place, so that tests can make it fail)."""
+    return bpy.ops.export_scene.fbx(**options)
+
+
+def fbx_first_colors(path: str) -> dict:
+    """Geometry name -> the name of its colour layer 0 (None without colour layers), read
+    with the FBX add-on's own parser."""
+    try:
+        from io_scene_fbx import parse_fbx
+
+        root, _version = parse_fbx.parse(path)
+        layers: dict = {}
+        for objects in (e for e in root.elems if e.id == b"Objects"):
+            for geom in (e for e in objects.elems if e.id == b"Geometry"):
+                if len(geom.props) < 3 or geom.props[2] != b"Mesh":
+                    continue
+                mesh_name = geom.props[1].split(b"\x00\x01")[0].decode("utf-8", "replace")
+                first = None
+                for layer in (e for e in geom.elems if e.id == b"LayerElementColor"):
+                    if layer.props and layer.props[0] == 0:
+                        names = [e.props[0] for e in layer.elems if e.id == b"Name"]
+                        first = names[0].decode("utf-8", "replace") if names else ""
+                layers[mesh_name] = first
+    except ImportError:
+        return {}  # no parser to check with: the exporter's word is all there is
+    except Exception as exc:  # noqa: BLE001 - any parse failure means an unreadable file
+        raise ExportError(f"FBX export failed: the file written is not readable ({exc})") from exc
+    return layers
+
+
+def check_fbx_colors(path: str, color_names: set) -> None:
+    """Every mesh of the written file has one of ``color_names`` as colour layer 0."""
+    wrong = sorted(m for m, first in fbx_first_colors(path).items() if first not in color_names)
+    if wrong:
+        raise ExportError(f"The FBX exporter did not write the bake as the first color layer "
+                          f"of {', '.join(wrong[:5])} (this Blender's exporter cannot be told "
+                          "which one comes first): export glTF instead")
+
+
 # --- what to export -------------------------------------------------------------------------
 
 
@@ -281,9 +380,10 @@ class _Plan:
     """One mesh: its values, what COLOR_0 is made from, and how to undo it.
 
     ``color_name`` is the attribute the exporter gets: ``name`` itself (CLAMP with nothing
-    out of range) or a new encoded one. Without the exporter's 'NAME' mode (4.2) a material
-    that reads an attribute by name makes the exporter take that one, so the encoded
-    attribute then gets that name and the one holding it is renamed aside meanwhile."""
+    out of range) or a new encoded one. Without the glTF exporter's 'NAME' mode (4.2) a
+    material that reads an attribute by name makes the exporter take that one, so the
+    encoded attribute then gets that name and the one holding it is renamed aside
+    meanwhile; for FBX the encoded one always takes the bake's name that way."""
 
     mesh: object
     objects: list
@@ -323,28 +423,24 @@ def _restore(plans: list, errors: list) -> None:
             errors.append(f"mesh '{mesh.name}': {exc}")
 
 
-# --- the operator ---------------------------------------------------------------------------
+# --- the operators ---------------------------------------------------------------------------
 
 
-class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
-    """Export the baked meshes and baked copies as glTF binary with the bake as COLOR_0"""
+class _BakeExport(ExportHelper):
+    """The flow both operators share: find the holders, encode, select, run the exporter
+    into a temporary file, check it, move it over the target, always restore. A subclass
+    brings the format: ``format_name``, ``channel`` (where the bake goes, for messages),
+    ``filename_ext`` and the hooks ``_exporter_properties``, ``_name_colors``,
+    ``_options``, ``_run`` and ``_check_file``."""
 
-    bl_idname = "radiosity.export_gltf"
-    bl_label = "Radiosity Bake glTF (.glb)"
-    bl_options = {"REGISTER"}
-
-    filename_ext = ".glb"
-    filter_glob: StringProperty(default="*.glb", options={"HIDDEN"})
+    format_name = ""
+    channel = ""
 
     attribute: StringProperty(
         name="Attribute",
-        description="Color attribute that holds the bake, shipped as COLOR_0 (empty: the "
-        "scene's Radiosity Bake attribute)",
+        description="Color attribute that holds the bake, shipped as the vertex color "
+        "(empty: the scene's Radiosity Bake attribute)",
         default="", maxlen=63,
-    )
-    overbright: EnumProperty(
-        name="Overbright", description="How light brighter than 1 is stored",
-        items=OVERBRIGHT_ITEMS, default="SCALE",
     )
 
     @classmethod
@@ -378,13 +474,34 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         except Exception as exc:  # noqa: BLE001 - every failure becomes a message
-            self.report({"ERROR"}, f"glTF export failed: {type(exc).__name__}: {exc}")
+            self.report({"ERROR"}, f"{self.format_name} export failed: "
+                        f"{type(exc).__name__}: {exc}")
             return {"CANCELLED"}
         finally:
             guard.restore()
         self.report({"INFO"}, f'Exported {count} object{"s" if count != 1 else ""} with '
-                    f'"{name}" as COLOR_0 ({self.overbright.lower()}) to {self.filepath}')
+                    f'"{name}" as {self.channel} ({self.overbright.lower()}) to '
+                    f"{self.filepath}")
         return {"FINISHED"}
+
+    # --- the format's hooks -------------------------------------------------------------
+
+    def _exporter_properties(self) -> dict:
+        raise NotImplementedError
+
+    def _name_colors(self, plans: list, props: dict, name: str, mode: str,
+                     in_range: bool) -> None:
+        """Set ``color_name`` (and ``itself``) of every plan."""
+        raise NotImplementedError
+
+    def _options(self, props: dict, plans: list, mode: str) -> dict:
+        raise NotImplementedError
+
+    def _run(self, options: dict) -> set:
+        raise NotImplementedError
+
+    def _check_file(self, path: str, mode: str, plans: list) -> None:
+        raise NotImplementedError
 
     # --- steps ------------------------------------------------------------------------
 
@@ -417,8 +534,7 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
         if read_only:
             self.report({"WARNING"}, "Linked from a library (cannot take the encoding), not "
                         f"exported: {', '.join(o.name for o in read_only[:5])}")
-        props = exporter_properties()
-        by_name = has_name_mode(props)
+        props = self._exporter_properties()
 
         # 1. Read and check everything before the scene is touched.
         meshes: dict[int, _Plan] = {}
@@ -437,22 +553,8 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
         factor = scale_factor([p.values for p in plans]) if mode == "SCALE" else 1.0
         in_range = all(not len(p.values) or (p.values.min() >= 0.0 and p.values.max() <= 1.0)
                        for p in plans)
-        encoded_name = _free_name([p.mesh for p in plans], name, _ENCODED_SUFFIX)
-        for plan in plans:
-            wanted = material_color_names(plan.objects, plan.mesh) if not by_name else set()
-            if len(wanted) > 1:
-                raise ExportError(
-                    f"The materials of '{plan.objects[0].name}' read several color "
-                    f"attributes by name ({', '.join(sorted(wanted))}): this Blender's glTF "
-                    "exporter would ship one of them instead of the bake. Let them read one "
-                    "(or the active one), or export from Blender 4.5 or newer")
-            if mode == "CLAMP" and in_range and (by_name or wanted <= {name}):
-                plan.color_name, plan.itself = name, True
-            else:
-                plan.color_name = wanted.pop() if wanted else encoded_name
-        # With 'NAME' every mesh has the same colour name (all ``name`` or all encoded).
-        options = exporter_options(props, filepath="", color_name=plans[0].color_name,
-                                   extras=mode == "SCALE")
+        self._name_colors(plans, props, name, mode, in_range)
+        options = self._options(props, plans, mode)
         selection = [(o, o.select_get(view_layer=view_layer)) for o in view_layer.objects]
         active = view_layer.objects.active
         # Written beside the target and moved over it at the end: no partial file. Not
@@ -465,6 +567,7 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
         options["filepath"] = tmp
 
         # 2. Encode, select, export; 3. always put everything back.
+        failed = f"{self.format_name} export failed"
         errors: list[str] = []
         try:
             for plan in plans:
@@ -478,14 +581,14 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
             if lost:
                 raise ExportError(f"Cannot select {', '.join(lost[:5])} for the export")
             try:
-                result = _run_exporter(**options)
+                result = self._run(options)
             except Exception as exc:  # noqa: BLE001 - the exporter's own error
-                raise ExportError(f"glTF export failed: {_exporter_message(exc)}") from exc
+                raise ExportError(f"{failed}: {_exporter_message(exc)}") from exc
             if "FINISHED" not in result:
-                raise ExportError("glTF export failed: the glTF exporter was cancelled")
+                raise ExportError(f"{failed}: the {self.format_name} exporter was cancelled")
             if not os.path.isfile(tmp) or os.path.getsize(tmp) == 0:
-                raise ExportError("glTF export failed: the exporter wrote no file")
-            check_color_0(tmp, mode)
+                raise ExportError(f"{failed}: the exporter wrote no file")
+            self._check_file(tmp, mode, plans)
             os.replace(tmp, path)
         finally:
             _restore(plans, errors)
@@ -514,7 +617,8 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
         return len(objects)
 
     def _prepare(self, plan: _Plan, mode: str, factor: float) -> None:
-        """Make ``plan.color_name`` hold COLOR_0 and be the active and default colour."""
+        """Make ``plan.color_name`` hold the encoded bake and be the active and default
+        colour."""
         mesh = plan.mesh
         if not plan.itself:
             if mode == "CLAMP":
@@ -524,7 +628,7 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
             else:
                 encoded = encode_rgbm(plan.values)
             existing = mesh.attributes.get(plan.color_name)
-            if existing is not None:  # a material reads it by name (4.2): rename it aside
+            if existing is not None:  # the name is taken (see _Plan): rename that aside
                 aside = _free_name([mesh], plan.color_name, _ASIDE_SUFFIX)
                 existing.name = aside
                 plan.aside = (aside, plan.color_name)
@@ -549,12 +653,98 @@ class RADIOSITY_OT_export_gltf(bpy.types.Operator, ExportHelper):
                 obj[SCALE_PROPERTY] = factor
 
 
+class RADIOSITY_OT_export_gltf(bpy.types.Operator, _BakeExport):
+    """Export the baked meshes and baked copies as glTF binary with the bake as COLOR_0"""
+
+    bl_idname = "radiosity.export_gltf"
+    bl_label = "Radiosity Bake glTF (.glb)"
+    bl_options = {"REGISTER"}
+
+    format_name = "glTF"
+    channel = "COLOR_0"
+    filename_ext = ".glb"
+    filter_glob: StringProperty(default="*.glb", options={"HIDDEN"})
+    overbright: EnumProperty(
+        name="Overbright", description="How light brighter than 1 is stored",
+        items=OVERBRIGHT_ITEMS, default="SCALE",
+    )
+
+    def _exporter_properties(self) -> dict:
+        return exporter_properties()
+
+    def _name_colors(self, plans, props, name, mode, in_range) -> None:
+        by_name = has_name_mode(props)
+        encoded_name = _free_name([p.mesh for p in plans], name, _ENCODED_SUFFIX)
+        for plan in plans:
+            wanted = material_color_names(plan.objects, plan.mesh) if not by_name else set()
+            if len(wanted) > 1:
+                raise ExportError(
+                    f"The materials of '{plan.objects[0].name}' read several color "
+                    f"attributes by name ({', '.join(sorted(wanted))}): this Blender's glTF "
+                    "exporter would ship one of them instead of the bake. Let them read one "
+                    "(or the active one), or export from Blender 4.5 or newer")
+            if mode == "CLAMP" and in_range and (by_name or wanted <= {name}):
+                plan.color_name, plan.itself = name, True
+            else:
+                plan.color_name = wanted.pop() if wanted else encoded_name
+
+    def _options(self, props, plans, mode) -> dict:
+        # With 'NAME' every mesh has the same colour name (all ``name`` or all encoded).
+        return exporter_options(props, filepath="", color_name=plans[0].color_name,
+                                extras=mode == "SCALE")
+
+    def _run(self, options) -> set:
+        return _run_exporter(**options)
+
+    def _check_file(self, path, mode, plans) -> None:
+        check_color_0(path, mode)
+
+
+class RADIOSITY_OT_export_fbx(bpy.types.Operator, _BakeExport):
+    """Export the baked meshes and baked copies as FBX with the bake as the first color
+    layer, in linear values"""
+
+    bl_idname = "radiosity.export_fbx"
+    bl_label = "Radiosity Bake FBX (.fbx)"
+    bl_options = {"REGISTER"}
+
+    format_name = "FBX"
+    channel = "the first color layer"
+    filename_ext = ".fbx"
+    filter_glob: StringProperty(default="*.fbx", options={"HIDDEN"})
+    overbright: EnumProperty(
+        name="Overbright", description="How light brighter than 1 is stored",
+        items=FBX_OVERBRIGHT_ITEMS, default="SCALE",
+    )
+
+    def _exporter_properties(self) -> dict:
+        return fbx_exporter_properties()
+
+    def _name_colors(self, plans, props, name, mode, in_range) -> None:
+        # Layer 0 carries the bake's own name: the encoded values take it and the raw
+        # attribute is renamed aside meanwhile (materials do not steer the FBX exporter).
+        for plan in plans:
+            plan.color_name = name
+            plan.itself = mode == "CLAMP" and in_range
+
+    def _options(self, props, plans, mode) -> dict:
+        return fbx_exporter_options(props, filepath="", extras=mode == "SCALE")
+
+    def _run(self, options) -> set:
+        return _run_fbx_exporter(**options)
+
+    def _check_file(self, path, mode, plans) -> None:
+        check_fbx_colors(path, {p.color_name for p in plans})
+
+
 def menu_func(self, context) -> None:
     self.layout.operator(RADIOSITY_OT_export_gltf.bl_idname,
                          text=RADIOSITY_OT_export_gltf.bl_label)
+    self.layout.operator(RADIOSITY_OT_export_fbx.bl_idname,
+                         text=RADIOSITY_OT_export_fbx.bl_label)
 
 
-CLASSES = (RADIOSITY_OT_export_gltf,)
+CLASSES = (RADIOSITY_OT_export_gltf, RADIOSITY_OT_export_fbx)
 
 
 def register() -> None:

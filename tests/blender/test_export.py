@@ -585,13 +585,264 @@ def test_bad_path_and_bad_values_are_messages(tmp_path):
 def test_menu_entry_comes_and_goes_with_the_add_on():
     menu = bpy.types.TOPBAR_MT_file_export
     assert export.menu_func in menu._dyn_ui_initialize()
+
+    class Layout:  # what the entry draws: both operators, by their labels
+        def __init__(self):
+            self.drawn = []
+
+        def operator(self, idname, text=""):
+            self.drawn.append((idname, text))
+
+    entry = type("Entry", (), {"layout": Layout()})()
+    export.menu_func(entry, bpy.context)
+    assert entry.layout.drawn == [("radiosity.export_gltf", "Radiosity Bake glTF (.glb)"),
+                                  ("radiosity.export_fbx", "Radiosity Bake FBX (.fbx)")]
     assert export.RADIOSITY_OT_export_gltf.bl_label == "Radiosity Bake glTF (.glb)"
-    assert bpy.ops.radiosity.export_gltf.get_rna_type().properties["overbright"].default == (
-        "SCALE")
+    assert export.RADIOSITY_OT_export_fbx.bl_label == "Radiosity Bake FBX (.fbx)"
+    for op in (bpy.ops.radiosity.export_gltf, bpy.ops.radiosity.export_fbx):
+        props = op.get_rna_type().properties
+        assert props["overbright"].default == "SCALE"
+        assert [i.identifier for i in props["overbright"].enum_items] == [
+            "CLAMP", "SCALE", "RGBM"]
+        assert "attribute" in props
     radiosity_addon.unregister()
     try:
         assert export.menu_func not in menu._dyn_ui_initialize()
         assert not hasattr(bpy.types, "RADIOSITY_OT_export_gltf")
+        assert not hasattr(bpy.types, "RADIOSITY_OT_export_fbx")
     finally:
         radiosity_addon.register()
     assert menu._dyn_ui_initialize().count(export.menu_func) == 1
+
+
+# --- FBX ----------------------------------------------------------------------------------
+# The FBX path is lossless: the exporter writes the float32 colours (LINEAR) as doubles and
+# the importer (LINEAR: a float attribute) reads them back into float32, so the first layer
+# holds the encoded values bit for bit, and decoding them costs only float32 rounding.
+FBX_REL = 1e-6  # relative error of a decoded value (a few float32 ulps)
+
+
+def run_fbx_export(path, **kwargs):
+    return bpy.ops.radiosity.export_fbx(filepath=str(path), **kwargs)
+
+
+def fbx_export_fails(path, match, **kwargs):
+    with pytest.raises(RuntimeError, match=match) as info:
+        run_fbx_export(path, **kwargs)
+    msg = str(info.value)
+    assert "Traceback" not in msg and 'File "' not in msg, msg
+    return msg
+
+
+def corners(obj, name):
+    """(corner positions in the mesh's own space, the colour attribute ``name`` per corner,
+    linear float64)."""
+    me = obj.data
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    lv = np.empty(len(me.loops), np.int64)
+    me.loops.foreach_get("vertex_index", lv)
+    a = me.color_attributes[name]
+    values = np.empty(len(a.data) * 4, np.float32)
+    a.data.foreach_get("color", values)
+    values = values.reshape(-1, 4).astype(np.float64)
+    if a.domain == "POINT":
+        values = values[lv]
+    return co.reshape(-1, 3)[lv].astype(np.float64), values
+
+
+def import_fbx(path):
+    """Object name -> {"position", "color" (colour layer 0 per corner), "layers" (names in
+    file order), "props" (custom properties)} of the meshes of ``path``, imported into an
+    empty file with linear float colours."""
+    import addon_utils
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not _has_op("fbx"):  # the bundled add-on is off in the bpy module
+        addon_utils.enable("io_scene_fbx", default_set=False)
+    assert bpy.ops.import_scene.fbx(filepath=str(path), colors_type="LINEAR",
+                                    use_custom_props=True) == {"FINISHED"}
+    out = {}
+    for obj in bpy.data.objects:
+        assert obj.type == "MESH", obj.name  # nothing but the meshes is exported
+        layers = [a.name for a in obj.data.color_attributes]
+        assert layers, obj.name
+        position, color = corners(obj, layers[0])
+        out[obj.name] = {"position": position, "color": color, "layers": layers,
+                         "props": {k: obj[k] for k in obj.keys() if k not in REGISTERED}}
+    return out
+
+
+def _has_op(name):
+    try:
+        getattr(bpy.ops.import_scene, name).get_rna_type()
+    except Exception:  # noqa: BLE001 - not registered
+        return False
+    return True
+
+
+def check_fbx(got, expected, mode, factor=1.0):
+    """``got`` (one object of ``import_fbx``) is ``expected`` ((positions, values) of the
+    bake) encoded with ``mode``: the same corners in the same order, the colour equal to
+    the encoding bit for bit and, decoded, to the bake within FBX_REL."""
+    position, values = expected
+    assert got["position"].shape == position.shape
+    np.testing.assert_allclose(got["position"], position, atol=1e-6)
+    color = got["color"]
+    if mode == "CLAMP":
+        encoded, decoded = export.encode_clamp(values), color
+        want = np.clip(values, 0.0, 1.0)
+    elif mode == "SCALE":
+        encoded = export.encode_scale(values, factor)
+        decoded = np.hstack([color[:, :3] * factor, color[:, 3:]])
+        want = np.clip(values, 0.0, None)
+    else:
+        encoded = export.encode_rgbm(values)
+        decoded = color[:, :3] * color[:, 3:] * RGBM_RANGE
+        want = np.clip(values[:, :3], 0.0, RGBM_RANGE)
+        a = color[:, 3]
+        assert (a >= 1 / 255 - 1e-7).all()
+        np.testing.assert_allclose(a * 255, np.round(a * 255), atol=1e-4)
+    np.testing.assert_array_equal(color.astype(np.float32), encoded)
+    np.testing.assert_allclose(decoded, want, rtol=FBX_REL, atol=1e-7)
+
+
+@pytest.mark.parametrize("mode", ["CLAMP", "SCALE", "RGBM"])
+def test_fbx_first_color_layer_is_the_bake_in_each_overbright_mode(mode, tmp_path):
+    scene, floor, lamp = baked_scene()
+    awkward_state(floor, lamp)
+    expected = {o.name: corners(o, ATTR) for o in (floor, lamp)}
+    rgb = np.vstack([v[:, :3] for _p, v in expected.values()])
+    assert (rgb < 1).any() and ((rgb > 1) & (rgb < RGBM_RANGE)).any()
+    assert (rgb > RGBM_RANGE).any()
+    before = scene_state()
+    path = tmp_path / "scene.fbx"
+    assert run_fbx_export(path, overbright=mode) == {"FINISHED"}
+    assert_scene_same(before, scene_state())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.fbx"]
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+
+    got = import_fbx(path)
+    assert set(got) == {"Floor", "Emitter"}
+    for obj in got.values():
+        assert obj["layers"][0] == ATTR  # the bake's own name, first
+    assert "Paint" in got["Floor"]["layers"]  # the exporter ships every colour attribute
+    factor = 1.0
+    if mode == "SCALE":
+        factors = {o["props"][export.SCALE_PROPERTY] for o in got.values()}
+        assert len(factors) == 1
+        (factor,) = factors
+        assert factor == pytest.approx(rgb.max(), rel=1e-6)
+        assert max(o["color"][:, :3].max() for o in got.values()) == 1.0
+    else:
+        assert all(export.SCALE_PROPERTY not in o["props"] for o in got.values())
+    for obj_name, values in expected.items():
+        check_fbx(got[obj_name], values, mode, factor)
+
+
+def test_fbx_byte_color_bake_ships_its_linear_values(tmp_path):
+    """CLAMP with nothing out of range exports the byte attribute itself: its linear
+    values (what .color reads), not the sRGB bytes Blender stores."""
+    scene, floor, lamp = baked_scene(data_type="BYTE_COLOR")
+    expected = corners(floor, ATTR)
+    assert 0.05 < expected[1][:, :3].min() and expected[1][:, :3].max() <= 1.0
+    before = scene_state()
+    path = tmp_path / "byte.fbx"
+    assert run_fbx_export(path, overbright="CLAMP") == {"FINISHED"}
+    assert_scene_same(before, scene_state())
+    got = import_fbx(path)
+    assert got["Floor"]["layers"] == [ATTR]
+    check_fbx(got["Floor"], expected, "CLAMP")
+
+
+def test_fbx_exports_only_the_bake_holders(tmp_path):
+    """Baked copies: the copies go, not the hidden originals (even shown again and with the
+    attribute's name), nor a mesh without the bake, nor the camera or lights."""
+    scene, floor, lamp = baked_scene(output_mode="COPIES")
+    made = {o.name: o for o in bpy.data.objects if o.get(copies.COPY_TAG) == ATTR}
+    assert len(made) == 2
+    floor.hide_viewport = False
+    floor.data.color_attributes.new(ATTR, "FLOAT_COLOR", "CORNER")
+    bpy.ops.mesh.primitive_cube_add(location=(0, 5, 1))
+    bpy.context.object.data.color_attributes.new("Col", "FLOAT_COLOR", "CORNER")
+    bpy.ops.object.light_add(type="POINT", location=(0, 0, 3))
+    bpy.ops.object.camera_add(location=(0, -5, 2))
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(True)
+    expected = {name: corners(o, ATTR) for name, o in made.items()}
+    before = scene_state()
+    path = tmp_path / "copies.fbx"
+    assert run_fbx_export(path, overbright="RGBM") == {"FINISHED"}
+    assert_scene_same(before, scene_state())
+    got = import_fbx(path)
+    assert set(got) == set(made)
+    for name, values in expected.items():
+        check_fbx(got[name], values, "RGBM")
+
+
+def test_fbx_failing_exporter_restores_everything_and_leaves_no_file(tmp_path, monkeypatch):
+    scene, floor, lamp = baked_scene()
+    awkward_state(floor, lamp)
+    path = tmp_path / "out.fbx"
+    path.write_bytes(b"the previous export")
+    seen = {}
+
+    def failing_exporter(**options):
+        with open(options["filepath"], "wb") as f:
+            f.write(b"Kaydara FBX Binary  partial")
+        seen["options"] = options
+        seen["selected"] = sorted(o.name for o in bpy.context.selected_objects)
+        seen["first"] = floor.data.color_attributes.active_color_name
+        seen["scale"] = floor.get(export.SCALE_PROPERTY)
+        raise RuntimeError("Error: Python: Traceback (most recent call last):\n"
+                           '  File "export_fbx_bin.py", line 1, in save\n'
+                           "OSError: injected failure\n")
+
+    monkeypatch.setattr(export, "_run_fbx_exporter", failing_exporter)
+    before = scene_state()
+    msg = fbx_export_fails(path, "injected failure", overbright="SCALE")
+    assert "FBX export failed" in msg
+    assert_scene_same(before, scene_state())
+    assert path.read_bytes() == b"the previous export"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.fbx"]
+    assert seen["selected"] == ["Emitter", "Floor"]
+    assert seen["first"] == ATTR  # the encoded values under the bake's name, active
+    assert isinstance(seen["scale"], float) and seen["scale"] > 1
+    options = seen["options"]
+    assert options["colors_type"] == "LINEAR" and options["use_custom_props"] is True
+    assert options["prioritize_active_color"] is True and options["use_selection"] is True
+
+
+def test_fbx_wrong_first_layer_is_refused(tmp_path, monkeypatch):
+    """The written file is checked: an exporter that puts another colour attribute first
+    (here: told not to prioritise the active one) is an error, and nothing is written."""
+    scene, floor, lamp = baked_scene()
+    real = export._run_fbx_exporter
+    monkeypatch.setattr(export, "_run_fbx_exporter",
+                        lambda **o: real(**{**o, "prioritize_active_color": False}))
+    before = scene_state()
+    path = tmp_path / "wrong.fbx"
+    fbx_export_fails(path, "did not write the bake as the first color layer",
+                     overbright="SCALE")
+    assert_scene_same(before, scene_state())
+    assert not list(tmp_path.iterdir())
+
+
+def test_fbx_exporter_without_linear_colors_is_refused(tmp_path, monkeypatch):
+    """All supported versions have colors_type='LINEAR'; one without it cannot carry the
+    linear bake (sRGB or none) and is refused before the scene is touched."""
+    scene, floor, lamp = baked_scene()
+    real = export.fbx_exporter_properties
+    monkeypatch.setattr(export, "fbx_exporter_properties",
+                        lambda: {k: v for k, v in real().items() if k != "colors_type"})
+    before = scene_state()
+    path = tmp_path / "old.fbx"
+    fbx_export_fails(path, "cannot write linear vertex colors")
+    assert_scene_same(before, scene_state())
+    assert not list(tmp_path.iterdir())
+    monkeypatch.undo()
+    fbx_export_fails(path, "(?i)nothing to export", attribute="NoSuchBake")
+    fbx_export_fails(tmp_path / "missing" / "out.fbx", "does not exist")
+    assert not list(tmp_path.iterdir())
