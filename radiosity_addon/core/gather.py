@@ -23,10 +23,10 @@ import numpy as np
 from .arrays import sum_rows
 from .direct import DirectLight
 from .environment import EnvironmentMap
-from .geometry import luminance, orthonormal_frames
+from .geometry import luminance
 from .mesh import ElementMesh
 from .raycast import RayEngine
-from .sampling import cosine_hemisphere, stratified_2d
+from .sampling import cosine_directions
 
 SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 8
@@ -174,17 +174,9 @@ class _Gather:
         return mean, emitted, inv_t.astype(float), rays.row.reshape(m, count), sky
 
     def _cast(self, p, n, ng, count, rng) -> _Rays:
-        m = len(p)
         h = self.hits
         # Draw stratified cosine patterns, a few per call, each point one at a random turn
-        npat = min(m, GATHER_PATTERNS)
-        local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
-        loc = np.take(local, rng.permutation(m) % npat, axis=0)  # (m, count, 3)
-        t, s = orthonormal_frames(n)
-        phi = rng.random(m) * 2 * np.pi
-        c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
-        t, s = c * t + si * s, -si * t + c * s
-        frame = np.stack([t, s, n], axis=1).astype(np.float32)  # (m, 3, 3) rows t, s, n
+        loc, frame = cosine_directions(n, count, rng, GATHER_PATTERNS)
         d = np.matmul(loc, frame).reshape(-1, 3)
         start = (p + ng * self.eps).astype(np.float32)
         below = None

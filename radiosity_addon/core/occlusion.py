@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import orthonormal_frames
 from .raycast import RayEngine
-from .sampling import cosine_hemisphere, stratified_2d
+from .sampling import cosine_directions
 
 PATTERNS = 32  # stratified direction patterns drawn per call
 
@@ -27,14 +26,7 @@ def ambient_occlusion(
     m = len(p)
     if m == 0 or rays <= 0:
         return np.ones(m)
-    npat = min(m, PATTERNS)
-    local = cosine_hemisphere(stratified_2d(rays, rng, npat)).astype(np.float32)
-    loc = np.take(local, rng.permutation(m) % npat, axis=0)  # (m, rays, 3)
-    t, s = orthonormal_frames(n)
-    phi = rng.random(m) * 2 * np.pi
-    c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    t, s = c * t + si * s, -si * t + c * s
-    frame = np.stack([t, s, n], axis=1).astype(np.float32)
+    loc, frame = cosine_directions(n, rays, rng, PATTERNS)
     d = np.matmul(loc, frame)  # (m, rays, 3)
     up = np.einsum("mkj,mj->mk", d, ng.astype(np.float32)) > 0
     start = np.repeat((p + ng * eps).astype(np.float32), rays, axis=0)

@@ -39,3 +39,23 @@ def cosine_hemisphere(uv: np.ndarray) -> np.ndarray:
 def to_world(local: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Local (x, y, z) about frame (t, s, n) → world directions; frames broadcast."""
     return local[..., 0:1] * t + local[..., 1:2] * s + local[..., 2:3] * n
+
+
+def cosine_directions(
+    n: np.ndarray, count: int, rng: np.random.Generator, patterns: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` cosine-weighted directions about each of the (m, 3) unit normals ``n``:
+    a few stratified patterns per call, each point one of them at a random turn about its
+    normal. Returns (m, count, 3) local directions and (m, 3, 3) frames (rows t, s, n),
+    both float32: the world directions are ``local @ frame``."""
+    from .geometry import orthonormal_frames
+
+    m = len(n)
+    npat = min(m, patterns)
+    local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
+    loc = np.take(local, rng.permutation(m) % npat, axis=0)
+    t, s = orthonormal_frames(n)
+    phi = rng.random(m) * 2 * np.pi
+    c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    t, s = c * t + si * s, -si * t + c * s
+    return loc, np.stack([t, s, n], axis=1).astype(np.float32)
