@@ -55,15 +55,23 @@ def _build_mesh(mesh_name, co, tris, slots, smooth, colors, attr_name, materials
     me.update(calc_edges=True)
     for mat in materials:
         me.materials.append(mat)
-    attr = me.color_attributes.new(attr_name, "FLOAT_COLOR", "POINT")
-    if attr is None:
-        bpy.data.meshes.remove(me)
-        raise BakeInputError(f"Attribute name {attr_name!r} is taken by Blender itself; "
-                             "choose another name")
     rgba = np.ones((len(co), 4), dtype=np.float32)
     rgba[:, :3] = colors
+    return _with_bake(me, attr_name, "POINT", rgba)
+
+
+def _with_bake(me, name: str, domain: str, rgba: np.ndarray):
+    """``me`` (a new copy's mesh) with the bake as its active FLOAT_COLOR attribute
+    ``name`` on ``domain``; the mesh is removed if Blender refuses the name."""
+    import bpy
+
+    attr = me.color_attributes.new(name, "FLOAT_COLOR", domain)
+    if attr is None:
+        bpy.data.meshes.remove(me)
+        raise BakeInputError(f"Attribute name {name!r} is taken by Blender itself; "
+                             "choose another name")
     attr.data.foreach_set("color", rgba.ravel())
-    viewport.set_active_color(me, attr_name)
+    viewport.set_active_color(me, name)
     return me
 
 
@@ -100,7 +108,7 @@ def _remove_copy(obj) -> None:
         bpy.data.meshes.remove(mesh)
 
 
-def _source_mesh(t, corner_radiance, exposure: float, name: str):
+def _source_mesh(t, corner_radiance, exposure: float, name: str, depsgraph):
     """A copy of the evaluated mesh of occurrence ``t`` (its faces, UV maps, materials and
     attributes, modifiers applied) with the bake as a CORNER attribute ``name``; None when
     that mesh is not the one the bake saw (an instance made inside a node tree)."""
@@ -109,7 +117,6 @@ def _source_mesh(t, corner_radiance, exposure: float, name: str):
     src = resolve(bpy.data.objects, t.object_key)
     if src is None:
         return None
-    depsgraph = bpy.context.evaluated_depsgraph_get()
     me = bpy.data.meshes.new_from_object(src.evaluated_get(depsgraph),
                                          preserve_all_data_layers=True, depsgraph=depsgraph)
     if len(me.loops) != t.loop_count:
@@ -117,14 +124,7 @@ def _source_mesh(t, corner_radiance, exposure: float, name: str):
         return None
     for attr in [a for a in me.attributes if a.name == name]:
         me.attributes.remove(attr)
-    attr = me.color_attributes.new(name, "FLOAT_COLOR", "CORNER")
-    if attr is None:
-        bpy.data.meshes.remove(me)
-        raise BakeInputError(f"Attribute name {name!r} is taken by Blender itself; "
-                             "choose another name")
-    attr.data.foreach_set("color", corner_values(t, corner_radiance, exposure).ravel())
-    viewport.set_active_color(me, name)
-    return me
+    return _with_bake(me, name, "CORNER", corner_values(t, corner_radiance, exposure))
 
 
 def _carry_over(obj, src) -> None:
@@ -216,6 +216,8 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
            and o.get(SOURCE_TAG) in replaced]
 
     copies = []
+    # once: linking each new copy would make every later call evaluate the scene again
+    depsgraph = bpy.context.evaluated_depsgraph_get() if topology == "SOURCE" else None
     try:
         for t, m, local, tris, slots, smooth, colors in plans:
             base = f"{t.object_name}_{name}"
@@ -223,7 +225,7 @@ def write_baked_copies(extraction: Extraction, result, *, name: str,
             # (a flat transform cannot place the object's mesh: the refined one, in world
             # space, stands in)
             if topology == "SOURCE" and abs(np.linalg.det(t.matrix_world[:3, :3])) > 1e-12:
-                me = _source_mesh(t, result.corner_radiance, exposure, name)
+                me = _source_mesh(t, result.corner_radiance, exposure, name, depsgraph)
                 if me is None:
                     report.warn(warn, report.COPY, t.object_name,
                                 f"{t.label}: its mesh is made inside a node tree; the "
