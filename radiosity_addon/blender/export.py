@@ -38,7 +38,7 @@ from bpy_extras.io_utils import ExportHelper
 from . import copies, viewport
 from .attributes import fit_name
 from .extract import is_read_only
-from .operators import RADIOSITY_OT_bake
+from .operators import can_run
 from .session import EditModeGuard
 
 SCALE_PROPERTY = "radiosity_color_scale"  # on every exported object in SCALE mode
@@ -445,13 +445,7 @@ class _BakeExport(ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        if RADIOSITY_OT_bake._running:
-            cls.poll_message_set("A radiosity bake is running")
-            return False
-        if context.mode not in {"OBJECT", "EDIT_MESH"}:
-            cls.poll_message_set("Switch to Object Mode or mesh Edit Mode to export")
-            return False
-        return True
+        return can_run(cls, context, " to export", needs_settings=False)
 
     def invoke(self, context, event):
         if not self.attribute:

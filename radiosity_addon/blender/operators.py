@@ -55,6 +55,21 @@ def _report_summary(op, summary, scene) -> None:
     op.report({"INFO"}, summary.message())
 
 
+def can_run(cls, context, action: str, running: str = "A radiosity bake is running",
+            needs_settings: bool = True) -> bool:
+    """The poll the add-on's operators share: the add-on is registered on the scene, no
+    interactive bake is running, and Object or mesh Edit Mode (``action`` ends the hint)."""
+    if needs_settings and getattr(context.scene, "radiosity", None) is None:
+        return False
+    if RADIOSITY_OT_bake._running:
+        cls.poll_message_set(running)
+        return False
+    if context.mode not in {"OBJECT", "EDIT_MESH"}:
+        cls.poll_message_set(f"Switch to Object Mode or mesh Edit Mode{action}")
+        return False
+    return True
+
+
 class RADIOSITY_OT_bake(bpy.types.Operator):
     """Bake diffuse global illumination (radiosity) into the meshes' color attributes"""
 
@@ -79,15 +94,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if getattr(context.scene, "radiosity", None) is None:
-            return False
-        if cls._running:
-            cls.poll_message_set("A radiosity bake is already running")
-            return False
-        if context.mode not in {"OBJECT", "EDIT_MESH"}:
-            cls.poll_message_set("Switch to Object Mode or mesh Edit Mode to bake")
-            return False
-        return True
+        return can_run(cls, context, " to bake", "A radiosity bake is already running")
 
     # --- blocking ---------------------------------------------------------------------
 
@@ -220,15 +227,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if getattr(context.scene, "radiosity", None) is None:
-            return False
-        if RADIOSITY_OT_bake._running:
-            cls.poll_message_set("A radiosity bake is running")
-            return False
-        if context.mode not in {"OBJECT", "EDIT_MESH"}:
-            cls.poll_message_set("Switch to Object Mode or mesh Edit Mode")
-            return False
-        return True
+        return can_run(cls, context, "")
 
     def execute(self, context):
         from . import copies, scope
