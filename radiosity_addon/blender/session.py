@@ -346,7 +346,9 @@ class BakeSession:
     ):
         """``engine_factory``: the core's ray engines (default: Embree, else Blender's
         BVH; see core.raycast.make_engine)."""
-        self.engine_factory = engine_factory
+        from ..core.raycast import make_engine
+
+        self.engine_factory = engine_factory or make_engine
         self.scene = scene
         self.view_layer = view_layer or bpy.context.view_layer
         props = getattr(scene, "radiosity", None)
@@ -423,13 +425,10 @@ class BakeSession:
                 raise BakeInputError(self._nothing_to_bake())
             plan = OutputPlan.of(extraction, opts)
             _check_name_is_free(plan, opts)
-            # baked copies show the refined mesh's vertices: gather at theirs as well
-            copy_tris = plan.copy_triangles
-            engines = {} if self.engine_factory is None else {
-                "engine_factory": self.engine_factory}
+            # refined copies show the element mesh's vertices: gather at theirs as well
             job = BakeJob(extraction.scene, self.settings,
-                          element_output=copy_tris if copy_tris is not None else False,
-                          **engines)
+                          element_output=plan.copy_triangles,
+                          engine_factory=self.engine_factory)
         except BaseException:
             shown.restore()
             hidden.restore()

@@ -45,14 +45,15 @@ class BakeJob:
         self,
         scene: SceneInput,
         settings: BakeSettings | None = None,
-        element_output: bool | np.ndarray = False,
+        element_output: bool | np.ndarray | None = False,
         *,
         tuning: Tuning | None = None,
         engine_factory: EngineFactory = make_engine,
     ) -> None:
         """``element_output``: also run the final gather at the refined mesh's vertices
         (for baked copies): True for all of them, or a (T,) mask of the input triangles
-        whose vertices need it; the others get the element solution's smooth values."""
+        whose vertices need it (None, False: none); the others get the element solution's
+        smooth values."""
         self.settings = settings or BakeSettings()
         self.tuning = tuning or Tuning()
         self.engine_factory = engine_factory
@@ -60,7 +61,7 @@ class BakeJob:
         self.t0 = time.perf_counter()
         self.prepared: Prepared = prepare(scene, self.settings, self.tuning)
         t = len(self.prepared.tris)
-        if isinstance(element_output, (bool, np.bool_)):
+        if element_output is None or isinstance(element_output, (bool, np.bool_)):
             self.element_output = np.full(t, True) if element_output else None
         else:
             self.element_output = np.asarray(element_output, bool)
