@@ -20,6 +20,7 @@ from .geometry import luminance, normalize, orthonormal_frames, uniform_barycent
 from .raycast import RayEngine
 from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
+from .strata import Strata
 
 CHUNK_POINTS = 2048
 LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
@@ -69,10 +70,15 @@ class Emitters:
         return len(self.index)
 
 
-def _patterns(count: int, m: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A few stratified sets of ``count`` points in [0,1)², (P, count, 2), and the set each
+def _patterns(count: int, m: int, rng: np.random.Generator, strata: Strata | None = None,
+              salt: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A few stratified sets of ``count`` points in [0,1)², (P, k, 2), and the set each
     of ``m`` receivers uses (a random permutation, so every set alike): where a light is
-    sampled does not depend on the receiver, so it is built per call, not per ray."""
+    sampled does not depend on the receiver, so it is built per call, not per ray. With
+    ``strata`` (adaptive sampling) the sets are the points' own across passes, and k is
+    this pass's slice of the ``count``."""
+    if strata is not None:
+        return strata.patterns(count, LIGHT_PATTERNS, salt)
     npat = min(m, LIGHT_PATTERNS)
     return stratified_2d(count, rng, npat), rng.permutation(m) % npat
 
@@ -163,23 +169,28 @@ class DirectLight:
         rng: np.random.Generator,
         mis_gather: int = 0,
         include_emitters: bool = True,
+        strata: Strata | None = None,
     ) -> np.ndarray:
-        """(N,3) irradiance; ``normals`` weight the cosine, ``geo_normals`` offset rays."""
+        """(N,3) irradiance; ``normals`` weight the cosine, ``geo_normals`` offset rays;
+        ``strata``: this pass's slice of each point's own patterns (adaptive sampling)."""
         out = np.zeros((len(points), 3))
         for s in range(0, len(points), CHUNK_POINTS):
             sl = slice(s, s + CHUNK_POINTS)
             # geometry from the point itself; only the shadow rays start off the surface
             p = points[sl]
+            st = strata.subset(np.arange(len(points))[sl]) if strata is not None else None
             if include_emitters and len(self.emitters):
-                out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng, mis_gather)
+                out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng,
+                                          mis_gather, st)
             if self.share_samples and len(self.lights) > 1:
-                out[sl] += self._shared(p, normals[sl], geo_normals[sl], samples, rng)
+                out[sl] += self._shared(p, normals[sl], geo_normals[sl], samples, rng, st)
                 continue
-            for light in self.lights:
-                out[sl] += self._light(light, p, normals[sl], geo_normals[sl], samples, rng)
+            for li, light in enumerate(self.lights):
+                out[sl] += self._light(light, p, normals[sl], geo_normals[sl], samples, rng,
+                                       st, li + 1)
         return out
 
-    def _shared(self, p, n, ng, samples, rng):
+    def _shared(self, p, n, ng, samples, rng, strata=None):
         """All light sources at points ``p``: the one that gives a point the most light
         gets ``samples`` shadow rays there, each other one in proportion to what it gives
         next to that (rounded up to powers of two, at least one)."""
@@ -191,25 +202,27 @@ class DirectLight:
         for li, light in enumerate(self.lights):
             for k in np.unique(count[:, li]):
                 idx = np.flatnonzero(count[:, li] == k)
-                out[idx] += self._light(light, p[idx], n[idx], ng[idx], int(k), rng)
+                out[idx] += self._light(light, p[idx], n[idx], ng[idx], int(k), rng,
+                                        strata.subset(idx) if strata is not None else None,
+                                        li + 1)
         return out
 
     # -- emitting geometry -------------------------------------------------------------
-    def _emitters(self, p, n, ng, samples, rng, mis_gather):
+    def _emitters(self, p, n, ng, samples, rng, mis_gather, strata=None):
         em = self.emitters
         m = len(p)
         # A few stratified sets of points on the emitters per call, each receiver one of
         # them: 2-D stratified, u picks the element through the power CDF and, rescaled
         # inside that element's interval, is also its first surface coordinate.
-        uv, pick = _patterns(samples, m, rng)
-        npat = len(uv)
+        uv, pick = _patterns(samples, m, rng, strata, 0)
+        npat, taken = uv.shape[:2]  # (a pass takes a slice of the samples)
         uv = uv.reshape(-1, 2)
         u = uv[:, 0]
         k = np.minimum(np.searchsorted(em.cdf, u, side="right"), len(em) - 1)
         lo = np.where(k > 0, em.cdf[np.maximum(k - 1, 0)], 0.0)
         uu = np.clip((u - lo) / np.maximum(em.cdf[k] - lo, 1e-30), 0.0, 1.0 - 1e-12)
         pdf_area = em.prob_area[em.index[k]]
-        shape = (npat, samples)
+        shape = (npat, taken)
         f32 = np.float32
         bary = uniform_barycentric(uu, uv[:, 1]).astype(f32)  # stratified in area
         pat_y = np.einsum("nk,nkj->nj", bary, np.take(em.corners32, k, axis=0))
@@ -239,13 +252,13 @@ class DirectLight:
         if len(idx):
             rr = np.sqrt(np.take(r2.reshape(-1), idx))
             w = np.take(d.reshape(-1, 3), idx, axis=0) / rr[:, None]
-            blocked = self._blocked(p, ng, idx, samples, w, rr * (1.0 - 1e-4) - 2 * self.eps)
+            blocked = self._blocked(p, ng, idx, taken, w, rr * (1.0 - 1e-4) - 2 * self.eps)
             geom.reshape(-1)[idx[blocked]] = 0.0
         if em.common_weight is not None:  # lights of one colour: L / pdf is one value
-            return geom.sum(axis=1, dtype=float)[:, None] * em.common_weight / samples
+            return geom.sum(axis=1, dtype=float)[:, None] * em.common_weight / taken
         pat_l = (em.radiance[k] / pdf_area[:, None]).astype(f32).reshape(shape + (3,))
         lum = np.take(pat_l, pick, axis=0)  # (m, S, 3) radiance / pdf
-        return np.matmul(geom[:, None, :], lum)[:, 0].astype(float) / samples
+        return np.matmul(geom[:, None, :], lum)[:, 0].astype(float) / taken
 
     def mis_weight_for_gather(
         self,
@@ -286,12 +299,12 @@ class DirectLight:
         start = _offset_origin(p, ng, self.eps).astype(np.float32)
         return self.engine.occluded(np.take(start, idx // k, axis=0), w, tfar)
 
-    def _light(self, light, p, n, ng, samples, rng):
+    def _light(self, light, p, n, ng, samples, rng, strata=None, salt=1):
         m = len(p)
         if isinstance(light, SunLight):
-            return self._sun(light, p, n, ng, samples, rng)
+            return self._sun(light, p, n, ng, samples, rng, strata, salt)
         if isinstance(light, AreaLight):
-            return self._area(light, p, n, ng, samples, rng)
+            return self._area(light, p, n, ng, samples, rng, strata, salt)
         if not isinstance(light, (PointLight, SpotLight)):
             raise TypeError(f"unknown light {type(light).__name__}")
         f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
@@ -301,7 +314,7 @@ class DirectLight:
             # a few stratified sets per call: one frame per point, none per ray
             count = max(1, samples // 4)
             t, s = orthonormal_frames(normalize(vec[:, 0].astype(float)))
-            uv, pick = _patterns(count, m, rng)
+            uv, pick = _patterns(count, m, rng, strata, salt)
             rad = light.radius * np.sqrt(uv[..., 0])
             ang = 2 * np.pi * uv[..., 1]
             disk = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
@@ -319,7 +332,7 @@ class DirectLight:
         e = e * self._shadow(p, ng, w, dist, ok)
         return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.intensity, float)
 
-    def _sun(self, light, p, n, ng, samples, rng):
+    def _sun(self, light, p, n, ng, samples, rng, strata=None, salt=1):
         m = len(p)
         f32 = np.float32
         d0 = normalize(np.asarray(light.direction, float))
@@ -330,7 +343,7 @@ class DirectLight:
             # a few stratified sets of directions in the sun's cone per call, each point
             # one of them (as for emitters): the directions do not depend on the point,
             # and building them per ray cost more than the shadow rays themselves
-            uv, pick = _patterns(count, m, rng)
+            uv, pick = _patterns(count, m, rng, strata, salt)
             t, s = orthonormal_frames(d0[None])
             rad = np.tan(light.angle / 2) * np.sqrt(uv[..., 0:1])  # uniform on the disk
             ang = 2 * np.pi * uv[..., 1:2]
@@ -342,9 +355,9 @@ class DirectLight:
         e = np.where(self._shadow(p, ng, w, far, ok), cos_r, f32(0))
         return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.irradiance, float)
 
-    def _area(self, light: AreaLight, p, n, ng, samples, rng):
+    def _area(self, light: AreaLight, p, n, ng, samples, rng, strata=None, salt=1):
         m = len(p)
-        uv, pick = _patterns(samples, m, rng)  # points on the light, per call
+        uv, pick = _patterns(samples, m, rng, strata, salt)  # points on the light, per call
         au = np.asarray(light.axis_u, float)
         av = np.asarray(light.axis_v, float)
         if light.shape == "DISK":

@@ -14,10 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .adaptive import DARK, is_adaptive, relative_error, still_noisy
 from .chunks import Chunks, Stage
 from .direct import DirectLight
 from .element_light import ElementLight, Elements
 from .gather import FinalGather, HitTable
+from .geometry import luminance
 from .gouraud import fill_hidden, vertex_average
 from .occlusion import ambient_occlusion
 from .prepare import Prepared
@@ -25,6 +27,7 @@ from .raycast import RayEngine
 from .samples import Samples, element_vertex_samples, sample_edges
 from .settings import BakeSettings
 from .smoothing import smooth_indirect
+from .strata import Strata
 from .tuning import Tuning
 
 
@@ -33,7 +36,7 @@ class Output:
     corner_radiance: np.ndarray  # (T, 3, 3) at each input corner
     element_vertex_radiance: np.ndarray  # (N, 3) at the element mesh's vertices
     stats: dict  # hidden_vertices, contact_elements, gather_rays, element_gather_rays
-    corner_passes: dict  # (T, 3, 3) each: light, direct, indirect (and ao)
+    corner_passes: dict  # (T, 3, 3) each: light, direct, indirect, rays (and ao)
 
 
 @dataclass(frozen=True)
@@ -121,19 +124,22 @@ def final_gather(
     # progress moves forward across both gathers, in proportion to their points
     split = 0.7 + 0.3 * len(smp) / max(len(smp) + len(at), 1)
     rays0 = rays_cast()
-    direct_l, indirect, hmean, sky = yield from _gather_at(
-        gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f))
+    edges = sample_edges(prep.corner_sample, prep.valid)
+    direct_l, indirect, hmean, sky, share = yield from _gather_at(
+        gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f), edges,
+        tuning.adaptive_passes)
     if st.smoothing_passes > 0:
         indirect = smooth_indirect(
             indirect,
             hmean,
             smp.vertex_position,
-            sample_edges(prep.corner_sample, prep.valid),
+            edges,
             st.smoothing_radius,
             st.smoothing_passes,
         )
     out = smp.emission + smp.reflectance * (direct_l + indirect)
     stats["gather_rays"] = rays_cast() - rays0
+    stats.update(_rays_per_point(stats["gather_rays"], share))
     cs = prep.corner_sample
 
     def at_corners(values):
@@ -145,6 +151,8 @@ def final_gather(
         "direct": at_corners(smp.reflectance * (direct_l + sky)),
         # (smoothing acts on all gathered light: what it leaves of the bounces)
         "indirect": at_corners(smp.reflectance * np.maximum(indirect - sky, 0.0)),
+        # where adaptive sampling sent the rays: each point's share of its full count
+        "rays": at_corners(np.repeat(share[:, None], 3, axis=1)),
     }
     if st.ao_distance > 0:
         ao = np.zeros(len(smp))
@@ -161,28 +169,102 @@ def final_gather(
         esmp = element_vertex_samples(mesh, elements.reflectance, elements.emission,
                                       tuning.sample_nudge).subset(at)
         rays1 = rays_cast()
-        ed, ei, _, _ = yield from _gather_at(
-            gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f))
+        ed, ei, _, _, _ = yield from _gather_at(
+            gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f),
+            _subset_edges(mesh.tris, at, len(mesh.vertices)), tuning.adaptive_passes)
         stats["element_gather_rays"] = rays_cast() - rays1
         stats["element_gather_points"] = len(at)
         ev_rad[at] = esmp.emission + esmp.reflectance * (ed + ei)
     return Output(corner, ev_rad, stats, passes)
 
 
-def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done):
-    """(direct, indirect, harmonic mean hit distance, sky part of indirect) at samples,
-    in chunks."""
+def _rays_per_point(rays: int, share: np.ndarray) -> dict:
+    """Rays per output point, mean (exact) and 95th percentile (from each point's share
+    of the passes: its shadow rays are not counted one by one)."""
+    if not len(share):
+        return {"rays_per_point_mean": 0.0, "rays_per_point_p95": 0.0}
+    mean = rays / len(share)
+    return {"rays_per_point_mean": mean,
+            "rays_per_point_p95": mean * float(np.quantile(share, 0.95) / share.mean()),
+            "gather_share": float(share.mean())}
+
+
+def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
+    """(K, 2) mesh edges between the vertices ``at``, numbered by their place in it."""
+    pos = np.full(n, -1)
+    pos[at] = np.arange(len(at))
+    e = pos[np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])]
+    return np.unique(np.sort(e[(e >= 0).all(axis=1)], axis=1), axis=0)
+
+
+def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done,
+               edges: np.ndarray | None, bounds: tuple[float, ...]):
+    """(direct, indirect, harmonic mean hit distance, sky part of indirect, each point's
+    share of its rays taken) at samples, in chunks, pass by pass where adaptive sampling
+    is on (see adaptive.py); ``edges`` join neighbouring samples."""
     n = len(smp)
-    direct, indirect, hmean = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-    sky = np.zeros((n, 3))
+    full = (st.gather_rays, st.light_samples)
+    everyone = np.arange(n)
+    if not is_adaptive(*full, st.noise_threshold):
+        got = yield from _one_pass(gather, smp, everyone, *full, chunks, done, 1, None)
+        return got + (np.ones(n),)
+    # Give each point its patterns and turn for all of its passes
+    strata = Strata(int(chunks.rng.integers(2**62)), 0.0, 0.0,
+                    chunks.rng.integers(0, 2**62, size=n))
+    direct, indirect, inv_d = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+    sky, share = np.zeros((n, 3)), np.zeros(n)
+    floor = 1e-30
+    active = np.ones(n, bool)
+    spent = 0.0  # work done in earlier passes, in shares of a point's rays
+    passes = len(bounds) - 1
+    for i in range(passes):
+        idx = np.flatnonzero(active)
+        w = bounds[i + 1] - bounds[i]
+        cost, left = w * len(idx), (1.0 - bounds[i + 1]) * len(idx)
+
+        def report(f, spent=spent, cost=cost, left=left):
+            # done / (done + what is left if every active point takes every later pass):
+            # only ever grows, as points stop what is left shrinks
+            d = spent + f * cost
+            done(d / max(d + (1.0 - f) * cost + left, 1e-30))
+
+        got = yield from _one_pass(gather, smp, idx, *full, chunks, report, int(1 / w),
+                                   strata.with_slice(bounds[i], bounds[i + 1], strata.key[idx]))
+        spent += cost
+        new = luminance(got[0] + got[1])
+        if i == 0:
+            floor = max(DARK * float(new.mean()), 1e-30) if n else floor
+        else:
+            before = luminance(direct[idx] + indirect[idx]) / share[idx]
+            err2 = np.zeros(n)
+            err2[idx] = relative_error(before, new, share[idx], w, floor)
+        direct[idx] += w * got[0]
+        indirect[idx] += w * got[1]
+        inv_d[idx] += w / np.maximum(got[2], 1e-12)
+        sky[idx] += w * got[3]
+        share[idx] += w
+        if 0 < i < passes - 1:
+            active = still_noisy(err2, active, edges, st.noise_threshold)
+    return (direct / share[:, None], indirect / share[:, None], share / np.maximum(inv_d, 1e-12),
+            sky / share[:, None], share)
+
+
+def _one_pass(gather: FinalGather, smp: Samples, idx: np.ndarray, rays: int,
+              light_samples: int, chunks: Chunks, done, scale: int, strata: Strata | None):
+    """One pass of the gather at samples ``idx``: (direct, indirect, hit distance, sky)."""
+    m = len(idx)
+    direct, indirect, hit = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+    sky = np.zeros((m, 3))
 
     def work(sl: slice, rng: np.random.Generator) -> None:
+        at = idx[sl]
         got = gather.gather(
-            smp.position[sl], smp.normal[sl], smp.geo_normal[sl],
-            st.gather_rays, st.light_samples, rng,
+            smp.position[at], smp.normal[at], smp.geo_normal[at], rays, light_samples, rng,
+            strata.subset(np.arange(m)[sl]) if strata is not None else None,
         )
-        direct[sl], indirect[sl], hmean[sl] = got.direct, got.indirect, got.hit_distance
+        direct[sl], indirect[sl], hit[sl] = got.direct, got.indirect, got.hit_distance
         sky[sl] = got.sky
 
-    yield from chunks.run(n, 512, work, done)
-    return direct, indirect, hmean, sky
+    # points per chunk grow as the pass's share of the rays shrinks: the same rays per chunk
+    yield from chunks.run(m, min(512 * scale, 8192), work, done)
+    return direct, indirect, hit, sky

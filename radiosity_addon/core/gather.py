@@ -27,6 +27,7 @@ from .geometry import luminance
 from .mesh import ElementMesh
 from .raycast import RayEngine
 from .sampling import cosine_directions
+from .strata import Strata
 
 SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 8
@@ -131,17 +132,21 @@ class _Gather:
         self.emits_row[0 : h.sky : 2] = emission.max(axis=1) > 0
 
     def gather(
-        self, p, n, ng, rays: int, light_samples: int, rng: np.random.Generator
+        self, p, n, ng, rays: int, light_samples: int, rng: np.random.Generator,
+        strata: Strata | None = None,
     ) -> Gathered:
         """Direct light and the gather at points ``p`` with shading normals ``n`` and
-        surface normals ``ng``."""
-        return self._parts(p, n, ng, rays, light_samples, rng, nested=False)
+        surface normals ``ng``; ``strata``: this pass's slice of each point's own patterns
+        (adaptive sampling), of ``rays`` and ``light_samples`` in all."""
+        return self._parts(p, n, ng, rays, light_samples, rng, nested=False, strata=strata)
 
-    def _parts(self, p, n, ng, rays, light_samples, rng, nested: bool) -> Gathered:
+    def _parts(self, p, n, ng, rays, light_samples, rng, nested: bool,
+               strata: Strata | None = None) -> Gathered:
         """``nested``: a gather from gather hits, which re-evaluates nothing it hits."""
-        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=rays)
+        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=rays,
+                                          strata=strata)
         indirect, emitted, inv_d, rows, sky = self._gather(p, n, ng, rays, light_samples, rng,
-                                                           nested)
+                                                           nested, strata)
         hit_distance = 1.0 / np.maximum(inv_d, 1e-12)
         return Gathered(e_direct / np.pi + emitted, indirect, hit_distance, rows, sky)
 
@@ -154,16 +159,19 @@ class _Gather:
         they hit."""
         return np.zeros((m, 3))
 
-    def _gather(self, p, n, ng, count, light_samples, rng, nested):
+    def _gather(self, p, n, ng, count, light_samples, rng, nested, strata=None):
         """(gathered radiance, MIS-weighted emission seen, mean 1/distance, hit rows, the
         part of the gathered radiance that is sky)."""
         m = len(p)
         if count <= 0 or m == 0:
             z = np.zeros((m, 3))
             return z, z.copy(), np.zeros(m), np.zeros((m, 0), np.int64), z.copy()
-        rays = self._cast(p, n, ng, count, rng)
+        rays = self._cast(p, n, ng, count, rng, strata)
+        # (a pass of adaptive sampling casts a slice of them; the MIS weights are those
+        # of all of them, as the emitters' shadow rays are sliced alike)
+        emitted = self._emitted(rays, n, light_samples, count, m)
+        count = rays.count
         exact = [] if nested else self._exact(rays, rng)
-        emitted = self._emitted(rays, n, light_samples, m)
         mean = self._interpolated(rays, exact, m)
         for k, val in exact:
             mean += sum_rows(k // count, val, m)
@@ -173,10 +181,11 @@ class _Gather:
         inv_t = np.reciprocal(np.maximum(rays.dist, 1e-12)).reshape(m, count).mean(axis=1)
         return mean, emitted, inv_t.astype(float), rays.row.reshape(m, count), sky
 
-    def _cast(self, p, n, ng, count, rng) -> _Rays:
+    def _cast(self, p, n, ng, count, rng, strata=None) -> _Rays:
         h = self.hits
         # Draw stratified cosine patterns, a few per call, each point one at a random turn
-        loc, frame = cosine_directions(n, count, rng, GATHER_PATTERNS)
+        loc, frame = cosine_directions(n, count, rng, GATHER_PATTERNS, strata)
+        count = loc.shape[1]
         d = np.matmul(loc, frame).reshape(-1, 3)
         start = (p + ng * self.eps).astype(np.float32)
         below = None
@@ -204,8 +213,9 @@ class _Gather:
             float)[:, None]
         return jk, sk, x, self.mesh.normal[jk] * (1.0 - 2.0 * sk)[:, None]
 
-    def _emitted(self, rays: _Rays, n, light_samples: int, m: int) -> np.ndarray:
-        """Emission the gather rays see, MIS-weighted against the emitters' shadow rays."""
+    def _emitted(self, rays: _Rays, n, light_samples: int, gather: int, m: int) -> np.ndarray:
+        """Emission the gather rays see, MIS-weighted against the emitters' shadow rays
+        (``light_samples`` of them to ``gather`` gather rays)."""
         emitted = np.zeros((m, 3))
         k = np.flatnonzero(np.take(self.emits_row, rays.row))
         if len(k):
@@ -214,7 +224,7 @@ class _Gather:
             cos_r = np.einsum("ij,ij->i", rays.d[k], n[k // count]).astype(float)
             wgt = self.direct.mis_weight_for_gather(
                 jk, rays.dist[k].astype(float), cos_r, -rays.cosh[k].astype(float),
-                light_samples, count,
+                light_samples, gather,
             )
             emitted = sum_rows(k // count, self.emission[jk] * wgt[:, None], m) / count
         return emitted

@@ -42,20 +42,27 @@ def to_world(local: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> 
 
 
 def cosine_directions(
-    n: np.ndarray, count: int, rng: np.random.Generator, patterns: int
+    n: np.ndarray, count: int, rng: np.random.Generator, patterns: int, strata=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``count`` cosine-weighted directions about each of the (m, 3) unit normals ``n``:
     a few stratified patterns per call, each point one of them at a random turn about its
-    normal. Returns (m, count, 3) local directions and (m, 3, 3) frames (rows t, s, n),
-    both float32: the world directions are ``local @ frame``."""
+    normal. Returns (m, k, 3) local directions and (m, 3, 3) frames (rows t, s, n), both
+    float32: the world directions are ``local @ frame``. With ``strata`` (a
+    :class:`strata.Strata`) each point keeps its own pattern and turn, and k is this
+    pass's slice of the ``count``."""
     from .geometry import orthonormal_frames
 
     m = len(n)
-    npat = min(m, patterns)
-    local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
-    loc = np.take(local, rng.permutation(m) % npat, axis=0)
+    if strata is not None:
+        uv, pick = strata.patterns(count, patterns, -1)
+        loc = np.take(cosine_hemisphere(uv).astype(np.float32), pick, axis=0)
+        phi = strata.turn()
+    else:
+        npat = min(m, patterns)
+        local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
+        loc = np.take(local, rng.permutation(m) % npat, axis=0)
+        phi = rng.random(m) * 2 * np.pi
     t, s = orthonormal_frames(n)
-    phi = rng.random(m) * 2 * np.pi
     c, si = np.cos(phi)[:, None], np.sin(phi)[:, None]
     t, s = c * t + si * s, -si * t + c * s
     return loc, np.stack([t, s, n], axis=1).astype(np.float32)

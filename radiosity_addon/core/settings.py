@@ -34,6 +34,10 @@ class BakeSettings:
     # final-gather rays per output point (indirect light). 1024, not 512: less noise in
     # the bounce light, and a better speed-up over Cycles at equal error
     gather_rays: int = 1024
+    # adaptive sampling: a point stops taking rays once the relative standard error of
+    # its light is below this (Light Samples and Gather Rays are then the most it takes);
+    # 0 = every point takes them all
+    noise_threshold: float = 0.01
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees
     # radians: corners whose shading normals differ by more keep separate values. 1°
@@ -69,7 +73,8 @@ class BakeResult:
     #   surface would send back: E / π); "direct": albedo × the light straight from
     #   lamps, emitters and sky; "indirect": albedo × the light from other surfaces, so
     #   emission + direct + indirect = corner_radiance; "ao" (with ao_distance): the
-    #   open share of the hemisphere, in all three channels
+    #   open share of the hemisphere, in all three channels; "rays": the share of Light
+    #   Samples and Gather Rays adaptive sampling spent there (1 = all of them)
     corner_passes: dict = field(default_factory=dict)
 
 

@@ -28,6 +28,8 @@ class Tuning:
     element_spread: float = 0.1
     # peak memory per element, for the estimate shown before a bake
     bytes_per_element: int = 1600
+    # adaptive sampling's passes, as slices of a point's rays (see adaptive.py)
+    adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
     # bright parts of an environment map taken out as sun lights, at most
     max_suns: int = 16
     # stages that can be switched off (for tests that show what each is for)

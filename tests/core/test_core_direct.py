@@ -193,7 +193,8 @@ def test_element_output_gathers_at_the_refined_vertices():
     sc = floor(cuts=2)
     p = np.array([0.3, -0.2, 1.0])
     sc.lights = [PointLight(p, np.array([5.0, 2.0, 1.0]))]
-    job = BakeJob(sc, BakeSettings(max_element_size=0.2), element_output=True)
+    job = BakeJob(sc, BakeSettings(max_element_size=0.2, noise_threshold=0),
+                  element_output=True)
     while not job.step(1.0):
         pass
     res = job.result()
@@ -402,7 +403,8 @@ def test_many_lamps_share_the_shadow_rays_without_bias():
     sc.lights = [PointLight(np.array([x, y, 0.4]), np.array([1.0, 1.0, 1.0]), radius=0.05)
                  for x, y in rng.uniform(-1.6, 1.6, (8, 2))]
     quick = BakeSettings(max_element_size=0.5, refinement_passes=0, gather_rays=16,
-                         light_samples=32, hemicube_resolution=16)
+                         light_samples=32, hemicube_resolution=16,
+                         noise_threshold=0)  # every point all its rays: sharing alone
     ref = bake(sc, replace(quick, light_samples=2048), tuning=Tuning(share_light_samples=False))
     want = ref.corner_radiance[..., 0]
     from radiosity_addon.core.raycast import EmbreeEngine

@@ -1,0 +1,68 @@
+"""Adaptive sampling per output point: rays go where the estimate is still noisy (no bpy).
+
+A point is gathered in passes that take 1/16, 1/16, 1/8, 1/4 and 1/2 of its rays
+(``Tuning.adaptive_passes``), each
+pass a slice of the point's own stratified patterns (see strata.py), so that the passes
+a point takes together are one stratified set, as clean as a bake without adaptive
+sampling. After the second pass and each one after it, the new pass and the ones before
+it are two estimates of the same light with as many rays each; their difference gives
+the standard error of the combined one (an overestimate: the slices are stratified
+against each other). A point stops once that error relative to its light is below the
+threshold. One pair of estimates is a poor judge of its own spread, so the squared
+error is also pooled with the point's mesh neighbours (the larger of the two decides),
+and a point next to one that goes on goes on too (as Cycles spreads unconverged
+pixels). A point that never converges takes exactly the rays of a bake without adaptive
+sampling, so the threshold only ever takes rays from where they were not needed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MIN_ADAPTIVE = 32  # fewer rays than this per point are cast in one pass
+DARK = 0.1  # points darker than this × the mean light are judged against that level
+
+
+def is_adaptive(gather_rays: int, light_samples: int, threshold: float) -> bool:
+    """Whether points are gathered in passes: not when adaptive sampling is off or the
+    counts are too small to slice."""
+    return threshold > 0 and max(gather_rays, light_samples) >= MIN_ADAPTIVE
+
+
+def relative_error(before: np.ndarray, new: np.ndarray, w_before: float, w_new: float,
+                   floor: float) -> np.ndarray:
+    """(m,) squared relative standard error of the weighted mean of two independent
+    estimates ``before`` and ``new`` (m,), weighted by their ray shares: a share w of the
+    rays has variance σ²/w, so E[(a − b)²] = σ²(1/w_a + 1/w_b), and the mean of both
+    has σ²/(w_a + w_b)."""
+    sigma2 = (before - new) ** 2 / (1.0 / w_before + 1.0 / w_new)
+    mean = (w_before * before + w_new * new) / (w_before + w_new)
+    return sigma2 / (w_before + w_new) / np.maximum(mean, floor) ** 2
+
+
+def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
+                threshold: float) -> np.ndarray:
+    """(n,) bool: the ``active`` points that go on. ``err2`` (n,) is each active point's
+    squared relative error; ``edges`` (K, 2) join neighbouring points (or None)."""
+    pooled = np.where(active, err2, 0.0)
+    count = active.astype(float)
+    if edges is not None and len(edges):
+        # Pool each point's squared error with its active neighbours'
+        both = active[edges[:, 0]] & active[edges[:, 1]]
+        i, j = edges[both, 0], edges[both, 1]
+        total = pooled.copy()
+        np.add.at(total, i, pooled[j])
+        np.add.at(total, j, pooled[i])
+        np.add.at(count, i, 1.0)
+        np.add.at(count, j, 1.0)
+        pooled = total
+    # (its own error too: a lone penumbra point among smooth neighbours is not averaged
+    # away)
+    noisy = active & (np.maximum(pooled / np.maximum(count, 1.0), err2) > threshold**2)
+    if edges is not None and len(edges):
+        # Keep the active neighbours of a noisy point going too
+        spread = noisy.copy()
+        spread[edges[noisy[edges[:, 0]], 1]] = True
+        spread[edges[noisy[edges[:, 1]], 0]] = True
+        noisy = spread & active
+    return noisy

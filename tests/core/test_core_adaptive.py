@@ -1,0 +1,157 @@
+"""Adaptive sampling per output point: nested strata, the error estimate, and the bake."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scenes import grid_quad
+
+from radiosity_addon.core.adaptive import relative_error, still_noisy
+from radiosity_addon.core.job import bake
+from radiosity_addon.core.scene import SceneInput, SunLight
+from radiosity_addon.core.settings import BakeSettings
+from radiosity_addon.core.strata import Strata, nested_2d
+from radiosity_addon.core.tuning import Tuning
+
+
+def _cells(points: np.ndarray, k: int) -> set:
+    return {tuple(c) for c in np.floor(points * k).astype(int)}
+
+
+def test_nested_patterns_are_stratified_in_every_slice_and_as_a_whole():
+    pts = nested_2d(1024, np.random.default_rng(3), 4)
+    for pat in pts:
+        for n in (4, 16, 64, 256, 1024):  # every prefix of 4^k fills its grid once
+            assert len(_cells(pat[:n], int(np.sqrt(n)))) == n
+        # each pass's slice is stratified on its own: [64, 128) fills the 8 × 8 grid
+        assert len(_cells(pat[64:128], 8)) == 64
+        assert len(_cells(pat[512:1024], 16)) == 256  # and half of it twice the 16 × 16
+    # any single point is uniform over the square (so any slice is unbiased)
+    one = np.array([nested_2d(64, np.random.default_rng(s), 1)[0, 37] for s in range(3000)])
+    hist = np.histogram2d(one[:, 0], one[:, 1], bins=4, range=[[0, 1], [0, 1]])[0]
+    assert np.abs(hist / hist.mean() - 1).max() < 0.35
+    assert abs(one.mean() - 0.5) < 0.02
+
+
+def test_a_point_keeps_its_pattern_across_passes():
+    key = np.arange(10) * 7919
+    whole = Strata(5, 0.0, 1.0, key)
+    uv, pick = whole.patterns(256, 16, 2)
+    parts = [whole.with_slice(a, b, key).patterns(256, 16, 2) for a, b in
+             [(0, 1 / 16), (1 / 16, 1 / 8), (1 / 8, 1 / 4), (1 / 4, 1 / 2), (1 / 2, 1)]]
+    assert all((p == pick).all() for _, p in parts)
+    assert np.array_equal(np.concatenate([u for u, _ in parts], axis=1), uv)
+    assert not np.array_equal(whole.patterns(256, 16, 3)[0], uv)  # another light, others
+
+
+def test_error_estimate_matches_the_spread_of_two_estimates():
+    rng = np.random.default_rng(0)
+    truth, sigma = 2.0, 0.1  # σ of an estimate with half the rays
+    a, b = truth + sigma * rng.standard_normal((2, 200_000))
+    err2 = relative_error(a, b, 0.5, 0.5, 1e-9)
+    # the combined estimate (a + b) / 2 has variance σ² / 2
+    assert np.mean(err2) == pytest.approx(sigma**2 / 2 / truth**2, rel=0.02)
+    # unequal shares: 1/4 of the rays before, 3/4 new (variance ∝ 1 / share)
+    a = truth + sigma * np.sqrt(2) * rng.standard_normal(200_000)
+    b = truth + sigma * np.sqrt(2 / 3) * rng.standard_normal(200_000)
+    assert np.mean(relative_error(a, b, 0.25, 0.75, 1e-9)) == pytest.approx(
+        sigma**2 / 2 / truth**2, rel=0.02)
+
+
+def test_noisy_points_and_their_neighbours_go_on():
+    # a chain 0 - 1 - 2 - ... - 9
+    edges = np.stack([np.arange(9), np.arange(1, 10)], axis=1)
+    active = np.ones(10, bool)
+    err2 = np.zeros(10)
+    err2[5] = 0.025  # one noisy point (threshold² 0.01), not noisy enough to pool
+    go = still_noisy(err2, active, edges, 0.1)
+    assert go.tolist() == [i in (4, 5, 6) for i in range(10)]
+    # a point that stopped earlier stays stopped, even next to a noisy one
+    active[4] = False
+    assert not still_noisy(err2, active, edges, 0.1)[4]
+    # pooled: a point that looks clean by chance goes on among noisy neighbours
+    err2 = np.full(10, 0.02)
+    err2[2] = 0.0
+    go = still_noisy(err2, np.ones(10, bool), None, 0.1)
+    assert not go[2] and go.sum() == 9  # without neighbours only its own error counts
+    assert still_noisy(err2, np.ones(10, bool), edges, 0.1).all()
+
+
+def _shadowed_floor() -> tuple[SceneInput, np.ndarray]:
+    """A floor under a hovering square, lit by a wide sun and the sky: a soft shadow,
+    open floor far from it. Returns the scene and each floor vertex's distance from the
+    square's shadow centre."""
+    fv, ft = grid_quad([(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], 32)
+    h = 1.5  # high enough that no gather hit is close (those are re-evaluated on their own)
+    bv, bt = grid_quad([(-0.5, -0.5, h), (-0.5, 0.5, h), (0.5, 0.5, h), (0.5, -0.5, h)], 2)
+    v = np.concatenate([fv, bv])
+    t = np.concatenate([ft, bt + len(fv)])
+    mat = np.r_[np.zeros(len(ft), np.int64), np.ones(len(bt), np.int64)]
+    flags = np.full(len(t), SceneInput.OCCLUDER | SceneInput.REFLECTS, np.uint8)
+    flags[len(ft):] |= SceneInput.TWO_SIDED
+    sc = SceneInput(v, t, mat, np.array([[0.7, 0.7, 0.7], [0.5, 0.3, 0.2]]), np.zeros((2, 3)),
+                    tri_flags=flags)
+    sun = np.array([0.4, 0.0, 1.0])
+    sc.lights = [SunLight(sun / np.linalg.norm(sun), np.array([3.0, 3.0, 3.0]),
+                          angle=np.radians(20))]
+    sc.sky = np.array([0.3, 0.35, 0.45])
+    centre = np.array([h * sun[0] / sun[2], 0.0])
+    return sc, np.linalg.norm(fv[:, :2] - centre, axis=1)
+
+
+@pytest.fixture(scope="module")
+def shadowed():
+    sc, dist = _shadowed_floor()
+    quick = BakeSettings(max_element_size=0.25, refinement_passes=0, hemicube_resolution=32,
+                         gather_rays=256, light_samples=256)
+    ref = bake(sc, replace(quick, gather_rays=4096, light_samples=4096, noise_threshold=0,
+                           seed=99))
+    return sc, dist, quick, ref
+
+
+def _corner_floor(sc, res) -> np.ndarray:
+    """(floor corners, 3) corner values of the floor's triangles."""
+    return res.corner_radiance[: 2 * 32 * 32].reshape(-1, 3)
+
+
+def test_adaptive_sampling_spends_fewer_rays_for_the_noise_it_is_asked_for(shadowed):
+    sc, dist, quick, ref = shadowed
+    want = _corner_floor(sc, ref)
+    runs = {}
+    for thr in (0.0, 0.01, 1e-9):
+        got = [bake(sc, replace(quick, noise_threshold=thr, seed=s)) for s in range(3)]
+        err = np.sqrt(np.mean([np.mean((_corner_floor(sc, r) - want) ** 2) for r in got]))
+        rays = np.mean([r.stats["gather_rays"] for r in got])
+        runs[thr] = err / want.mean(), rays, got
+    (_, rays_off, _), (err_on, rays_on, got) = runs[0.0], runs[0.01]
+    # a threshold of 1 %: far fewer rays, and the error within it
+    assert rays_on < 0.6 * rays_off, runs
+    assert err_on < 0.01, runs
+    # a threshold below what all the rays reach: every point takes every pass, and its
+    # passes together are one stratified set, the very rays of a single pass
+    _, rays_low, low = runs[1e-9]
+    assert rays_low > 0.95 * rays_off, runs
+    one = bake(sc, replace(quick, noise_threshold=1e-9), tuning=Tuning(adaptive_passes=(0, 1)))
+    assert np.allclose(one.corner_radiance, low[0].corner_radiance, rtol=1e-6, atol=0)
+    # no bias: the mean of the runs is the reference's light
+    mean = np.mean([_corner_floor(sc, r) for r in got], axis=0)
+    assert mean.mean() == pytest.approx(want.mean(), rel=0.005)
+    # the same seed gives the same bake
+    again = bake(sc, replace(quick, noise_threshold=0.01, seed=0))
+    assert np.array_equal(again.corner_radiance, got[0].corner_radiance)
+    assert got[0].stats["rays_per_point_p95"] > got[0].stats["rays_per_point_mean"]
+
+
+def test_the_rays_go_where_the_light_changes(shadowed):
+    sc, dist, quick, ref = shadowed
+    res = bake(sc, replace(quick, noise_threshold=0.01))
+    share = res.corner_passes["rays"][: 2 * 32 * 32, :, 0].reshape(-1)  # floor corners
+    sun = ref.corner_passes["direct"][: 2 * 32 * 32, :, 1].reshape(-1)
+    sun = sun / sun.max()
+    penumbra = (sun > 0.2) & (sun < 0.8)
+    open_floor = (sun > 0.97) & (dist[sc.triangles[: 2 * 32 * 32]].reshape(-1) > 1.6)
+    assert share.max() == pytest.approx(1.0) and share.min() == pytest.approx(1 / 8)
+    assert share[penumbra].mean() > 2 * share[open_floor].mean()
+    # off, every point takes all of its rays
+    off = bake(sc, replace(quick, noise_threshold=0))
+    assert (off.corner_passes["rays"][: 2 * 32 * 32] == 1).all()
