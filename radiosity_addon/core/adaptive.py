@@ -7,12 +7,11 @@ a point takes together are one stratified set, as clean as a bake without adapti
 sampling. After the second pass and each one after it, the new pass and the ones before
 it are two estimates of the same light with as many rays each; their difference gives
 the standard error of the combined one (an overestimate: the slices are stratified
-against each other). A point stops once that error relative to its light is below the
-threshold. One pair of estimates is a poor judge of its own spread, so the squared
-error is also pooled with the point's mesh neighbours (the larger of the two decides),
-and a point next to one that goes on goes on too (as Cycles spreads unconverged
-pixels). A point that never converges takes exactly the rays of a bake without adaptive
-sampling, so the threshold only ever takes rays from where they were not needed.
+against each other). A point stops once the error of its mesh neighbours, relative to
+their light, is below the threshold: pooled, as one pair of estimates is a poor judge of
+its own spread, and not its own, which would bias it (see ``still_noisy``). A point
+that never stops takes exactly the rays of a bake without adaptive sampling, so the
+threshold only ever takes rays from where they were not needed.
 """
 
 from __future__ import annotations
@@ -43,26 +42,23 @@ def relative_error(before: np.ndarray, new: np.ndarray, w_before: float, w_new: 
 def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
                 threshold: float) -> np.ndarray:
     """(n,) bool: the ``active`` points that go on. ``err2`` (n,) is each active point's
-    squared relative error; ``edges`` (K, 2) join neighbouring points (or None)."""
-    pooled = np.where(active, err2, 0.0)
-    count = active.astype(float)
+    squared relative error; ``edges`` (K, 2) join neighbouring points (or None).
+
+    A point is judged by its active neighbours' errors, not its own: where a point's
+    rays happened to miss something bright, its two estimates agree, and were that to
+    stop it, the points that stop would be the ones that came out dark (a bias of a few
+    per cent on a dimly lit face, measured). The neighbours' rays are their own, so
+    what a point found cannot decide whether it keeps it. A point with no active
+    neighbour is judged by its own error."""
+    own = np.where(active, err2, 0.0)
+    total = np.zeros(len(own))
+    count = np.zeros(len(own))
     if edges is not None and len(edges):
-        # Pool each point's squared error with its active neighbours'
         both = active[edges[:, 0]] & active[edges[:, 1]]
         i, j = edges[both, 0], edges[both, 1]
-        total = pooled.copy()
-        np.add.at(total, i, pooled[j])
-        np.add.at(total, j, pooled[i])
+        np.add.at(total, i, own[j])
+        np.add.at(total, j, own[i])
         np.add.at(count, i, 1.0)
         np.add.at(count, j, 1.0)
-        pooled = total
-    # (its own error too: a lone penumbra point among smooth neighbours is not averaged
-    # away)
-    noisy = active & (np.maximum(pooled / np.maximum(count, 1.0), err2) > threshold**2)
-    if edges is not None and len(edges):
-        # Keep the active neighbours of a noisy point going too
-        spread = noisy.copy()
-        spread[edges[noisy[edges[:, 0]], 1]] = True
-        spread[edges[noisy[edges[:, 1]], 0]] = True
-        noisy = spread & active
-    return noisy
+    judged = np.where(count > 0, total / np.maximum(count, 1.0), own)
+    return active & (judged > threshold**2)

@@ -58,23 +58,29 @@ def test_error_estimate_matches_the_spread_of_two_estimates():
         sigma**2 / 2 / truth**2, rel=0.02)
 
 
-def test_noisy_points_and_their_neighbours_go_on():
-    # a chain 0 - 1 - 2 - ... - 9
+def test_points_are_judged_by_their_neighbours_noise():
+    # a chain 0 - 1 - 2 - ... - 9 with a noisy stretch at 5 and 6 (threshold² 0.01)
     edges = np.stack([np.arange(9), np.arange(1, 10)], axis=1)
     active = np.ones(10, bool)
     err2 = np.zeros(10)
-    err2[5] = 0.025  # one noisy point (threshold² 0.01), not noisy enough to pool
+    err2[5] = err2[6] = 0.03
     go = still_noisy(err2, active, edges, 0.1)
-    assert go.tolist() == [i in (4, 5, 6) for i in range(10)]
-    # a point that stopped earlier stays stopped, even next to a noisy one
+    assert go.tolist() == [i in (4, 5, 6, 7) for i in range(10)]
+    # a point that stopped earlier stays stopped, and judges no one
     active[4] = False
-    assert not still_noisy(err2, active, edges, 0.1)[4]
-    # pooled: a point that looks clean by chance goes on among noisy neighbours
+    go = still_noisy(err2, active, edges, 0.1)
+    assert not go[4] and go[5] and not go[3]
+    # a point whose own estimates agree by chance goes on among noisy neighbours, and
+    # one whose own disagree by chance stops among quiet ones: its own rays decide nothing
     err2 = np.full(10, 0.02)
-    err2[2] = 0.0
-    go = still_noisy(err2, np.ones(10, bool), None, 0.1)
-    assert not go[2] and go.sum() == 9  # without neighbours only its own error counts
-    assert still_noisy(err2, np.ones(10, bool), edges, 0.1).all()
+    err2[2], err2[8] = 0.0, 0.0
+    go = still_noisy(err2, np.ones(10, bool), edges, 0.1)
+    assert go[2] and go[8]
+    err2 = np.zeros(10)
+    err2[2] = 1.0
+    assert not still_noisy(err2, np.ones(10, bool), edges, 0.1)[2]
+    # alone (no neighbours) a point is judged by its own error
+    assert still_noisy(err2, np.ones(10, bool), None, 0.1).tolist() == [i == 2 for i in range(10)]
 
 
 def _shadowed_floor() -> tuple[SceneInput, np.ndarray]:
