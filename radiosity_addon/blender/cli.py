@@ -100,7 +100,7 @@ _SOLVER_UNITS = {
 }
 
 
-_PASSES = ("light", "direct", "indirect", "ao")
+_PASSES = ("light", "direct", "indirect", "rays", "ao")
 
 
 def _passes(text: str) -> tuple:
@@ -172,7 +172,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     output.add_argument("--passes", metavar="LIST", type=_passes,
                         help="comma-separated passes to write beside the bake, each into "
                         "<attribute>_<Pass>: light (without the surface color), direct, "
-                        "indirect, ao (ambient occlusion); 'none' for none")
+                        "indirect, rays (where adaptive sampling spent its rays), ao "
+                        "(ambient occlusion); 'none' for none")
 
     solver = parser.add_argument_group("solver (0 = automatic where the panel says so)")
     fields, defaults = _solver_fields()

@@ -47,6 +47,7 @@ def draw_quality(layout, context) -> None:
     col.prop(props, "hemicube_resolution", text="Hemicube")
     col.prop(props, "light_samples")
     col.prop(props, "gather_rays")
+    col.prop(props, "noise_threshold")
     col.prop(props, "smoothing_passes")
     col.prop(props, "smoothing_radius")
     col = layout.column()
@@ -100,7 +101,7 @@ def draw_output(layout, context) -> None:
         col.prop(props, "preview_material")
     col = layout.column(heading="Passes")
     col.active = props.output_mode == "ATTRIBUTE"
-    for name in ("pass_light", "pass_direct", "pass_indirect", "pass_ao"):
+    for name in ("pass_light", "pass_direct", "pass_indirect", "pass_rays", "pass_ao"):
         col.prop(props, name)
     sub = col.column()
     sub.active = props.pass_ao

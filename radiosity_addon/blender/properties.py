@@ -83,6 +83,14 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         "end. More removes blotches in the bounce light",
         default=_D.gather_rays, min=0, soft_max=2048, max=65536,
     )
+    noise_threshold: FloatProperty(
+        name="Noise Threshold",
+        description="Adaptive sampling: a point stops taking rays once the noise of its "
+        "light is below this share of it, so Light Samples and Gather Rays become the "
+        "most a point takes and open, evenly lit surfaces take far fewer. Lower is "
+        "cleaner and slower; 0 = every point takes them all",
+        default=_D.noise_threshold, min=0.0, max=1.0, soft_max=0.1, precision=4, step=0.1,
+    )
     seed: IntProperty(
         name="Seed",
         description="Random seed for the sampling pattern; change it to get a different "
@@ -273,6 +281,13 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         name="Indirect",
         description="Surface color × the light bounced off other surfaces (emission + "
         "Direct + Indirect = the bake). Attribute <Attribute>_Indirect",
+        default=False,
+    )
+    pass_rays: BoolProperty(
+        name="Rays",
+        description="The share of Light Samples and Gather Rays adaptive sampling spent at "
+        "each point (1 = all of them): shows where the bake worked hardest. Attribute "
+        "<Attribute>_Rays",
         default=False,
     )
     pass_ao: BoolProperty(

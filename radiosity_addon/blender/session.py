@@ -33,7 +33,7 @@ from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 PREVIEW_SUFFIX = "_preview"
 # passes written beside the bake (core BakeResult.corner_passes), and their suffixes
 PASS_SUFFIXES = {"light": "_Light", "direct": "_Direct", "indirect": "_Indirect",
-                 "ao": "_AO"}
+                 "rays": "_Rays", "ao": "_AO"}
 _STAGE_NAMES = {
     "meshing": "Meshing", "refining": "Refining mesh", "direct": "Direct light",
     "shooting": "Shooting", "gathering": "Final gather", "done": "Done",

@@ -105,7 +105,10 @@ def _cycles(obj) -> dict[str, np.ndarray]:
 
 def _ours(obj) -> dict[str, np.ndarray]:
     ex = _extract()
-    res = bake(ex.scene, BakeSettings(seed=1, gather_rays=2048))
+    # every point all its rays: this checks the world's light, the faces that see only
+    # the dim lower sky are within a few per cent of their noise (adaptive sampling has
+    # its own tests, tests/core/test_core_adaptive.py)
+    res = bake(ex.scene, BakeSettings(seed=1, gather_rays=2048, noise_threshold=0))
     write_corner_colors(ex, res.corner_radiance, name="RB")
     buf = np.empty(len(obj.data.loops) * 4, np.float32)
     obj.data.attributes["RB"].data.foreach_get("color", buf)

@@ -97,3 +97,19 @@ def test_passes_match_cycles_and_add_up():
             tol = (0.05, 0.15) if suffix == "Indirect" else (0.03, 0.08)
             assert_like_cycles(ours, ref, f"{obj.name} {suffix}", *tol)
     assert not [w for w in summary.warnings if "Passes" in w.text]
+
+
+def test_rays_pass_shows_where_adaptive_sampling_spent_its_rays():
+    sc, floor, wall = room()
+    p = sc.radiosity
+    p.pass_light = p.pass_direct = p.pass_indirect = p.pass_ao = False
+    p.pass_rays = True
+    BakeSession.from_context(bpy.context).run()
+    got = np.concatenate([values(o, f"{ATTR}_Rays") for o in (floor, wall)])
+    assert np.allclose(got, got[:, :1])  # one value, in all three channels
+    # every point took the probe (1/8), some all of their rays, most somewhere between
+    assert got.min() >= 1 / 8 - 1e-6 and got.max() == pytest.approx(1.0)
+    assert got.min() < got.max()
+    p.noise_threshold = 0.0  # off: every point takes every ray
+    BakeSession.from_context(bpy.context).run()
+    assert (values(floor, f"{ATTR}_Rays") == 1.0).all()
