@@ -57,8 +57,9 @@ def plane_groups(corners: np.ndarray, material: np.ndarray, flags: np.ndarray) -
     return unique_rows(key)[2]
 
 
-def _lattice(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Barycentric lattice of a triangle cut k times per edge and its k² sub-triangles."""
+def lattice(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Barycentric lattice of a triangle cut k times per edge and its k² sub-triangles
+    (row j of the lattice holds up(0), down(0), up(1), …, up(k-1-j): see lattice_index)."""
     ij = [(i, j) for j in range(k + 1) for i in range(k + 1 - j)]
     index = {p: n for n, p in enumerate(ij)}
     bary = np.array([(1.0 - (i + j) / k, i / k, j / k) for i, j in ij])
@@ -69,6 +70,19 @@ def _lattice(k: int) -> tuple[np.ndarray, np.ndarray]:
             if i + j <= k - 2:
                 tris.append((index[(i + 1, j)], index[(i + 1, j + 1)], index[(i, j + 1)]))
     return bary, np.array(tris, dtype=np.int64)
+
+
+def lattice_index(bary: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(n,) index into ``lattice(k)``'s sub-triangles of the one holding each barycentric
+    point (n, 3), for per-point cut counts ``k`` (n,) ≥ 1 (points on an edge go to either
+    side)."""
+    k = np.asarray(k, np.int64)
+    kb1, kb2 = bary[:, 1] * k, bary[:, 2] * k
+    j = np.clip(np.floor(kb2).astype(np.int64), 0, k - 1)
+    i = np.clip(np.floor(kb1).astype(np.int64), 0, k - 1 - j)
+    down = (kb1 - i + kb2 - j > 1.0) & (i + j <= k - 2)
+    # rows before j hold 2(k - j') - 1 sub-triangles each
+    return 2 * k * j - j * j + 2 * i + down
 
 
 def merge_vertices(points: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +113,7 @@ def build_elements(
     offset = 0
     for k in np.unique(cuts):
         sel = np.nonzero(cuts == k)[0]
-        bary, sub = _lattice(int(k))
+        bary, sub = lattice(int(k))
         p = np.einsum("pk,tkd->tpd", bary, corners[sel])  # (t, P, 3)
         npts = bary.shape[0]
         base = offset + np.arange(len(sel))[:, None, None] * npts

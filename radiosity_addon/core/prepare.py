@@ -13,9 +13,9 @@ import numpy as np
 from .environment import EnvironmentMap, split_suns
 from .errors import BakeInputError
 from .geometry import triangle_areas_normals
-from .mesh import plane_groups
+from .mesh import MAX_SPLIT, plane_groups
 from .samples import Samples, corner_samples
-from .scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
+from .scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight, Texture
 from .settings import BakeSettings
 from .tuning import Tuning
 
@@ -39,6 +39,7 @@ def validate(scene: SceneInput) -> None:
     for name, arr in (("reflectance", scene.reflectance), ("emission", scene.emission)):
         if not np.isfinite(np.asarray(arr, float)).all():
             raise BakeInputError(f"A material has a non-finite {name}")
+    _validate_surface(scene, len(t))
     env = scene.environment
     if env is not None:
         if not isinstance(env, EnvironmentMap):
@@ -47,6 +48,52 @@ def validate(scene: SceneInput) -> None:
             raise BakeInputError("The environment map has negative or non-finite pixels")
         if not env.is_rotation():
             raise BakeInputError("The environment rotation is not a rotation matrix")
+
+
+def _validate_surface(scene: SceneInput, t: int) -> None:
+    """Per-corner and texture values: shapes that fit the triangles, finite numbers."""
+    cr, ce, tex = scene.corner_reflectance, scene.corner_emission, scene.texture
+    if (cr is None) != (ce is None):
+        raise BakeInputError("Corner reflectance and corner emission come together")
+    if cr is None:
+        if tex is not None:
+            raise BakeInputError("A texture needs corner reflectance and emission")
+        return
+    for name, arr in (("reflectance", cr), ("emission", ce)):
+        arr = np.asarray(arr, float)
+        if arr.shape != (t, 3, 3):
+            raise BakeInputError(f"Corner {name} must be (T, 3, 3)")
+        if not np.isfinite(arr).all():
+            raise BakeInputError(f"A corner has a non-finite {name}")
+    if tex is None:
+        return
+    cuts = np.asarray(tex.cuts)
+    if cuts.shape != (t,) or (len(cuts) and (cuts.min() < 0 or cuts.max() > MAX_SPLIT)):
+        raise BakeInputError(f"Texture cuts must be (T,) in [0, {MAX_SPLIT}]")
+    k = int(tex.offsets()[-1])
+    for name, arr in (("reflectance", tex.reflectance), ("emission", tex.emission)):
+        arr = np.asarray(arr, float)
+        if arr.shape != (k, 3):
+            raise BakeInputError(f"Texture {name} must be (Σ cuts², 3)")
+        if not np.isfinite(arr).all():
+            raise BakeInputError(f"A texture sample has a non-finite {name}")
+
+
+def _clipped_surface(sc: SceneInput):
+    """(corner reflectance, corner emission, texture) as the core uses them: reflectance
+    in [0, 0.999], emission ≥ 0; Nones where the scene has none."""
+    if sc.corner_reflectance is None:
+        return None, None, None
+    cr = np.clip(np.asarray(sc.corner_reflectance, float), 0.0, 0.999)
+    ce = np.maximum(np.asarray(sc.corner_emission, float), 0.0)
+    tex = sc.texture
+    if tex is not None:
+        tex = Texture(
+            np.asarray(tex.cuts, np.int64),
+            np.clip(np.asarray(tex.reflectance, float), 0.0, 0.999),
+            np.maximum(np.asarray(tex.emission, float), 0.0),
+        )
+    return cr, ce, tex
 
 
 def normalised(
@@ -110,6 +157,9 @@ class Prepared:
     material: np.ndarray  # (T,) int64
     reflectance: np.ndarray  # (M, 3) clipped below 1
     emission: np.ndarray  # (M, 3) clipped at 0
+    corner_reflectance: np.ndarray | None  # (T, 3, 3) clipped below 1, or None
+    corner_emission: np.ndarray | None  # (T, 3, 3) clipped at 0, or None
+    texture: Texture | None  # values inside the triangles, clipped alike
     groups: np.ndarray  # (T,) coplanar group of one material
     occluders: np.ndarray  # (K,) valid triangles that cast shadows: the element mesh's
     samples: Samples  # output samples
@@ -144,7 +194,14 @@ def prepare(
     emit_m = np.maximum(np.asarray(sc.emission, float), 0.0)
     mat = np.asarray(sc.tri_material, np.int64)
     groups = plane_groups(corners, mat, flags)
-    has_light = emit_m[mat[valid]].max() > 0 if valid.any() else False
+    corner_rho, corner_emit, texture = _clipped_surface(sc)
+    if not valid.any():
+        has_light = False
+    elif corner_emit is None:
+        has_light = emit_m[mat[valid]].max() > 0
+    else:  # they replace the materials' values
+        has_light = corner_emit[valid].max() > 0 or (
+            texture is not None and texture.emission.max(initial=0.0) > 0)
     env_light = sc.environment is not None and sc.environment.radiance.max() > 0
     if not (has_light or sc.lights or np.max(sc.sky) > 0 or env_light):
         raise BakeInputError(
@@ -174,6 +231,8 @@ def prepare(
         None if cn is None else np.asarray(cn, float)[ok],
         st.crease_angle,
         tuning.sample_nudge,
+        corner_reflectance=None if corner_rho is None else corner_rho[ok],
+        corner_emission=None if corner_emit is None else corner_emit[ok],
     )
     # corners of zero-area faces take the value of a real corner at the same vertex
     by_vertex = np.full(len(sc.vertices), -1, np.int64)
@@ -209,6 +268,9 @@ def prepare(
         material=mat,
         reflectance=rho_m,
         emission=emit_m,
+        corner_reflectance=corner_rho,
+        corner_emission=corner_emit,
+        texture=texture,
         groups=groups,
         occluders=np.nonzero(valid & (flags & SceneInput.OCCLUDER > 0))[0],
         samples=samples,

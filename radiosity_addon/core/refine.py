@@ -14,6 +14,7 @@ from .prepare import Prepared
 from .raycast import RayEngine
 from .samples import element_vertex_samples
 from .settings import BakeSettings
+from .surface import element_surface
 from .tuning import Tuning
 
 
@@ -25,8 +26,12 @@ class Refined:
 
 
 def element_materials(prep: Prepared, mesh: ElementMesh):
-    """(reflectance, emission, flags) of each element, from its input triangle."""
+    """(reflectance, emission, flags) of each element, from its input triangle: its
+    material's, or the mean of the per-corner and texture values over it."""
     src = prep.occluders[mesh.source]
+    if prep.corner_reflectance is not None:
+        rho, emit = element_surface(prep, mesh)
+        return rho, emit, prep.flags[src]
     mat = prep.material[src]
     return prep.reflectance[mat], prep.emission[mat], prep.flags[src]
 

@@ -48,11 +48,16 @@ def corner_samples(
     corner_normals: np.ndarray | None,  # (T, 3, 3)
     crease_angle: float = np.pi,
     nudge: float = 2e-4,  # normalised units (scene diagonal = 1)
+    *,
+    corner_reflectance: np.ndarray | None = None,  # (T, 3, 3) instead of the material's
+    corner_emission: np.ndarray | None = None,  # (T, 3, 3)
 ) -> tuple[Samples, np.ndarray]:
     """Samples for every input corner, and the (T, 3) sample index of each corner.
 
     Corners of one vertex and material share a sample when their normals are within
-    ``crease_angle`` of the vertex's first corner; sharper ones keep their own value."""
+    ``crease_angle`` of the vertex's first corner; sharper ones keep their own value.
+    With per-corner values, corners that differ in them (a UV seam of a texture, a
+    face's own vertex colour) keep their own sample too: a sample holds one albedo."""
     t = len(tris)
     cn = corner_normals if corner_normals is not None else np.repeat(tri_normal[:, None], 3, 1)
     vid = tris.reshape(-1)
@@ -63,6 +68,14 @@ def corner_samples(
     qn = np.round(nrm * 1000.0).astype(np.int64)
     qn[smooth] = 0  # one shared key for everything smooth with the leader
     key = np.column_stack([g0, smooth, qn])
+    if corner_reflectance is not None:
+        rho_c = corner_reflectance.reshape(-1, 3)
+        emit_c = corner_emission.reshape(-1, 3)
+        # values a hair apart (1/65536 of the brightest) are one value
+        scale = 2.0**16 / max(1.0, float(emit_c.max(initial=0.0)))
+        q = np.column_stack([np.round(rho_c * 2.0**16), np.round(emit_c * scale)])
+        # each part ranked on its own keeps the packed key in int64 for larger scenes
+        key = np.column_stack([g0, smooth, unique_rows(qn)[2], unique_rows(q)[2]])
     _, first, inv = unique_rows(key)
     s = len(first)
     corner_tri = np.repeat(np.arange(t), 3)
@@ -82,8 +95,8 @@ def corner_samples(
         position=pos,
         normal=shading,
         geo_normal=ng,
-        reflectance=reflectance[m],
-        emission=emission[m],
+        reflectance=reflectance[m] if corner_reflectance is None else rho_c[first],
+        emission=emission[m] if corner_emission is None else emit_c[first],
         group=tri_group[corner_tri[first]],
         vertex_position=vpos,
     )
@@ -139,11 +152,29 @@ def element_vertex_samples(
         position=mesh.vertices + normalize(mean_dir) * step[:, None],
         normal=ng,
         geo_normal=ng,
-        reflectance=rho_e[first],
-        emission=emit_e[first],
+        reflectance=_vertex_values(mesh, rho_e, first),
+        emission=_vertex_values(mesh, emit_e, first),
         group=mesh.group[first],
         vertex_position=mesh.vertices,
     )
+
+
+def _vertex_values(mesh: ElementMesh, per_element: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """(N, 3) an element vertex's value: that of its elements, where they agree (one
+    material); where they differ (a texture) their area-weighted mean, so that the
+    vertices of a surface weigh its albedo as its elements do."""
+    vid = mesh.tris.reshape(-1)
+    elem = np.repeat(np.arange(len(mesh)), 3)
+    value = per_element[first]
+    differs = (per_element[elem] != value[vid]).any(axis=1)
+    if not differs.any():
+        return value
+    n = len(mesh.vertices)
+    mixed = np.bincount(vid, differs, minlength=n) > 0
+    w = mesh.area[elem]
+    total = np.bincount(vid, w, minlength=n)
+    mean = sum_rows(vid, per_element[elem] * w[:, None], n) / np.maximum(total, 1e-300)[:, None]
+    return np.where((mixed & (total > 0))[:, None], mean, value)
 
 
 def match_vertices(mesh: ElementMesh, group: np.ndarray, positions: np.ndarray) -> np.ndarray:

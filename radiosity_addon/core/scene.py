@@ -70,6 +70,25 @@ Light = PointLight | SpotLight | SunLight | AreaLight
 
 
 @dataclass
+class Texture:
+    """Albedo and emission that vary inside triangles, as one sample per sub-triangle:
+    triangle t is cut ``cuts[t]`` times per edge into the ``cuts[t]²`` sub-triangles of
+    ``mesh.lattice`` and its samples are rows ``offsets[t]`` … ``offsets[t + 1] - 1`` of
+    ``reflectance`` and ``emission`` in that order. A sample is the value at a point
+    drawn uniformly in its sub-triangle (stratified: the mean over a surface is unbiased
+    for any texture). ``cuts[t] == 0``: the triangle's corner values, interpolated."""
+
+    cuts: np.ndarray  # (T,) int64 >= 0
+    reflectance: np.ndarray  # (K, 3), K = Σ cuts²
+    emission: np.ndarray  # (K, 3)
+
+    def offsets(self) -> np.ndarray:
+        """(T + 1,) first sample row of each triangle, and the total."""
+        k = np.asarray(self.cuts, np.int64)
+        return np.concatenate([[0], np.cumsum(k * k)])
+
+
+@dataclass
 class SceneInput:
     """World-space triangles grouped into materials, plus light sources and sky.
 
@@ -77,6 +96,10 @@ class SceneInput:
     core from coplanar triangles of one material; the caller does not have to group them.
     ``tri_flags`` holds OCCLUDER / REFLECTS / TWO_SIDED bits per triangle.
     ``corner_normals`` (optional, (T,3,3)) are shading normals for output samples.
+    ``corner_reflectance`` and ``corner_emission`` (optional, (T,3,3), both or neither)
+    replace the material's values where they vary over a surface (textures, vertex
+    colours): output samples take the corner's own, elements the area mean over them
+    (from ``texture`` where given, else the corners' linear interpolation).
     """
 
     vertices: np.ndarray  # (V, 3) float64
@@ -89,6 +112,9 @@ class SceneInput:
     lights: list[Light] = field(default_factory=list)
     sky: np.ndarray = field(default_factory=lambda: np.zeros(3))  # uniform sky radiance
     environment: EnvironmentMap | None = None  # radiance from every direction, on top of sky
+    corner_reflectance: np.ndarray | None = None  # (T, 3, 3) albedo at each corner
+    corner_emission: np.ndarray | None = None  # (T, 3, 3) emitted radiance at each corner
+    texture: Texture | None = None  # inside the triangles (needs the corner values)
 
     OCCLUDER = 1  # blocks and receives light (in the ray scene)
     REFLECTS = 2  # takes part in inter-reflection (else its light stops there)
