@@ -136,3 +136,82 @@ def test_replay_of_a_sample_of_calls_keeps_the_bake_s_own_mix():
     assert sum(out["bake_kinds"].values()) == rays
     assert 0 < out["replay_rays"] < rays
     assert out["replay_1t_mrays_s"] > 0
+
+
+@pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="needs bpy")
+def test_level_scene_has_what_it_claims(tmp_path):
+    """bench/level_scene.py: the village square of issue #16, as the bench describes it."""
+    path = tmp_path / "level.blend"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "bench" / "level_scene.py"), str(path), "--describe"],
+        capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    d = json.loads(proc.stdout[proc.stdout.index("{"):])
+    assert path.exists()
+    assert d["objects"] >= 150 and d["vertices"] >= 50_000
+    assert d["shared_meshes"]["crate"] >= 90  # linked duplicates of one mesh
+    assert {"barrel_large", "barrel_small"} <= d["shared_meshes"].keys()
+    assert d["lights"]["SUN"] == 1 and d["sun_angle_deg"] == [2.0]
+    local = d["lights"]["POINT"] + d["lights"]["SPOT"] + d["lights"]["AREA"]
+    assert local >= 6 and d["lights"]["AREA"] == 2 and d["lights"]["SPOT"] >= 1
+    assert d["world"]["strength"] == pytest.approx(1.0)
+    r, g, b = d["world"]["color"]
+    assert b > g > r > 0.3  # a pale blue sky
+    kinds = d["kinds"]
+    assert set(kinds) == {"paving", "houses", "roofs", "walls", "crates", "barrels",
+                          "pillars", "fountain"}
+    assert kinds["crates"]["objects"] >= 90 and kinds["houses"]["objects"] >= 24
+    for faceted in ("pillars", "barrels", "crates", "houses"):  # flat as a user shades them
+        assert kinds[faceted]["smooth_faces"] == 0, faceted
+    assert kinds["fountain"]["flat_faces"] == 0  # smooth where meant
+
+
+def test_level_scene_geometry_is_closed():
+    """The builder's meshes are watertight (the bench's hidden-corner test needs that)."""
+    pytest.importorskip("bpy")
+    from bench import level_scene as ls
+
+    for parts in (ls.box((0, 0, 0), (2, 1, 3), 0.4), ls.slab(-2, 2, -1, 1, -0.3, 0, 0.5),
+                  ls.prism_roof(0, 4, 0, 3, 2, 1.5, 0.5), ls.cylinder([0.3] * 4, [0, 1, 2, 3]),
+                  ls.ring(1.0, 1.2, 0.5, 24, 2)):
+        verts, faces = parts.mesh_arrays()
+        assert ls.closed(faces)
+        # outward: the divergence theorem gives the (positive) enclosed volume
+        vol = sum(np.dot(verts[f[0]], np.cross(verts[f[k]], verts[f[k + 1]]))
+                  for f in faces for k in range(1, len(f) - 1)) / 6
+        assert vol > 0
+
+
+def test_probe_corners_hidden_and_contact():
+    """A corner probe inside a closed box, or pressed under it, is hidden; one beside it
+    is not, and at its foot it is at a contact."""
+    pytest.importorskip("embreex")
+    pytest.importorskip("bpy")
+    from bench import level_scene as ls
+    from bench.bench_level import probe_corners
+
+    tris = []
+    for parts in (ls.slab(-5, 5, -5, 5, -0.3, 0.0, 1.0), ls.box((-1, -1, 0), (1, 1, 2), 0.5)):
+        verts, faces = parts.mesh_arrays()
+        tris += [[verts[f[0]], verts[f[k]], verts[f[k + 1]]]
+                 for f in faces for k in range(1, len(f) - 1)]
+    tris = np.array(tris)
+    up, down = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
+    origins = np.array([(0.5, 0.5, 1e-4),  # paving under the box
+                        (0.5, 0.5, -1e-4),  # the box's bottom, pressed on the paving
+                        (3.0, 0.5, 1e-4),  # paving away from the box
+                        (1.001, 0.5, 1e-4),  # paving at the box's foot
+                        (0.5, 0.5, 2.0001)])  # the box's top
+    normals = np.array([up, down, up, up, up])
+    hidden, contact = probe_corners(tris, origins, normals, contact_distance=0.02)
+    np.testing.assert_array_equal(hidden, [True, True, False, False, False])
+    np.testing.assert_array_equal(contact[~hidden], [False, True, False])
+
+
+def test_rays_per_point_prefers_the_core_s_figures():
+    from bench.bench_level import rays_per_point
+
+    assert rays_per_point({"rays_per_point_mean": 900.0, "rays_per_point_p95": 1500.0,
+                           "gather_rays": 1, "samples": 1}) == {
+        "mean": 900.0, "p95": 1500.0, "source": "core"}
+    assert rays_per_point({"gather_rays": 2000, "samples": 4})["mean"] == 500.0
