@@ -440,6 +440,12 @@ class _ProgressPrinter:
         if p is None:
             return True
         now = time.perf_counter()
+        if self._stage is None and session.peak_estimate:
+            from .memory import format_bytes
+
+            elements = session.job.prepared.estimated_elements
+            _out(f"{self.label} about {elements:,} elements, "
+                 f"≈{format_bytes(session.peak_estimate)} at the peak")
         if p.stage != self._stage or now - self._last >= self.interval:
             self._stage = p.stage
             self._last = now

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..core.errors import BakeCancelled, BakeInputError
 from ..core.settings import BakeSettings
-from . import attributes, copies, extract, properties, report, scope, viewport
+from . import attributes, copies, extract, memory, properties, report, scope, viewport
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
@@ -369,6 +369,7 @@ class BakeSession:
 
         self.extraction = None
         self.job = None
+        self.peak_estimate: int | None = None  # bytes the process will hold at the peak
         self.targets: list = []
         self.meshes: list = []
         self.preview_name: str | None = None
@@ -445,6 +446,9 @@ class BakeSession:
                 list(viewport.view3d_spaces(self.window_manager))
             )
         self.job = job
+        now = memory.resident_bytes()
+        # what the process will hold at the bake's peak: now, plus what the solve adds
+        self.peak_estimate = None if now is None else now + job.estimated_bytes
         self.state = "RUNNING"
 
     def step(self, budget_seconds: float) -> bool:
@@ -466,9 +470,11 @@ class BakeSession:
             return "Radiosity: preparing…"
         stage = _STAGE_NAMES.get(p.stage, str(p.stage).capitalize())
         left = f" · about {_duration(p.remaining)} left" if p.remaining is not None else ""
+        mem = f" · ≈{memory.format_bytes(self.peak_estimate)}" if self.peak_estimate else ""
         return (
             f"Radiosity: {100.0 * p.fraction:.0f}% · {stage}{left} · {p.shots:,} shots · "
-            f"unshot {100.0 * p.unshot_fraction:.2f}% · {self.elapsed:.1f} s · Esc to cancel"
+            f"unshot {100.0 * p.unshot_fraction:.2f}%{mem} · {self.elapsed:.1f} s · "
+            "Esc to cancel"
         )
 
     def update_preview(self) -> None:
@@ -613,7 +619,8 @@ class BakeSession:
             attribute_name=opts.attribute_name,
             written=written,
             warnings=warnings,
-            stats=dict(result.stats),
+            stats=dict(result.stats, estimated_peak_bytes=self.peak_estimate,
+                       peak_bytes=memory.peak_bytes()),
         )
 
     def run(self, progress_callback=None, budget_seconds: float = 0.25) -> BakeSummary:

@@ -72,7 +72,8 @@ class BakeJob:
         self.chunks = Chunks(self.rng, self.tuning.workers, self._workers())
         self.stage = "meshing"
         self.fraction = 0.0
-        self.stats: dict = {"estimated_elements": self.prepared.estimated_elements}
+        self.stats: dict = {"estimated_elements": self.prepared.estimated_elements,
+                            "estimated_bytes": self.estimated_bytes}
         self._result: BakeResult | None = None
         self._stage_start = self.t0
         self.occluder: RayEngine | None = None  # the input triangles: whether it is blocked
@@ -83,6 +84,12 @@ class BakeJob:
         self._it: Iterator[None] = self._run()
 
     # -- public ------------------------------------------------------------------------
+    @property
+    def estimated_bytes(self) -> int:
+        """Memory the solve will add at its peak (from the elements the scene needs)."""
+        tu = self.tuning
+        return int(self.prepared.estimated_elements * tu.bytes_per_element + tu.working_bytes)
+
     @property
     def done(self) -> bool:
         return self._result is not None

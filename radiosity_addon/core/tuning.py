@@ -26,8 +26,11 @@ class Tuning:
     element_gather_rays: int = 32
     # relative spread of an element's vertex direct light that earns an area correction
     element_spread: float = 0.1
-    # peak memory per element, for the estimate shown before a bake
-    bytes_per_element: int = 1600
+    # peak memory a bake adds: per element the scene needs before refinement (refinement
+    # grows them), plus the chunks in flight; for the estimate shown before a bake
+    # (fitted to measured peaks, bench/README.md)
+    bytes_per_element: int = 3400
+    working_bytes: int = 128_000_000
     # adaptive sampling's passes, as slices of a point's rays (see adaptive.py)
     adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
     # bright parts of an environment map taken out as sun lights, at most

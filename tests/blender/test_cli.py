@@ -413,6 +413,23 @@ def test_json_outcome_on_stdout(blends, tmp_path):
     assert proc.returncode == 1 and "no such file" in doc["error"]
 
 
+def test_memory_estimate_is_shown_first_and_matches_the_peak(tmp_path):
+    # the Cornell box with its default settings: the estimate printed before the solve
+    # is within 20 % of the process's measured peak (the JSON carries both)
+    import json
+
+    src = Path(__file__).resolve().parents[2] / "sample_blends" / "cornell_box.blend"
+    proc = run_cli("bake", src, "-o", tmp_path / "b.blend", "--allow-upgrade", "--json")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    shown = next(i for i, line in enumerate(lines) if "elements, ≈" in line)
+    assert "at the peak" in lines[shown]
+    assert shown < next(i for i, line in enumerate(lines) if "unshot" in line)  # first
+    stats = json.loads(proc.stdout)["files"][0]["summary"]["stats"]
+    estimate, peak = stats["estimated_peak_bytes"], stats["peak_bytes"]
+    assert 0.8 < estimate / peak < 1.2, (estimate, peak)
+
+
 def test_passes_option(blends, tmp_path):
     out = tmp_path / "passes.blend"
     proc = run_cli("bake", blends["lit"], "-o", out, "--passes", "light,ao", *FAST)
