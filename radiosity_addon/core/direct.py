@@ -170,9 +170,12 @@ class DirectLight:
         mis_gather: int = 0,
         include_emitters: bool = True,
         strata: Strata | None = None,
+        one_light: bool = False,
     ) -> np.ndarray:
         """(N,3) irradiance; ``normals`` weight the cosine, ``geo_normals`` offset rays;
-        ``strata``: this pass's slice of each point's own patterns (adaptive sampling)."""
+        ``strata``: this pass's slice of each point's own patterns (adaptive sampling);
+        ``one_light``: each point samples one light source, picked at random (for the
+        many points inside a gather, whose noise the gather averages)."""
         out = np.zeros((len(points), 3))
         for s in range(0, len(points), CHUNK_POINTS):
             sl = slice(s, s + CHUNK_POINTS)
@@ -182,6 +185,9 @@ class DirectLight:
             if include_emitters and len(self.emitters):
                 out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng,
                                           mis_gather, st)
+            if one_light and len(self.lights) > 1:
+                out[sl] += self._one_of(p, normals[sl], geo_normals[sl], samples, rng)
+                continue
             if self.share_samples and len(self.lights) > 1:
                 out[sl] += self._shared(p, normals[sl], geo_normals[sl], samples, rng, st)
                 continue
@@ -205,6 +211,25 @@ class DirectLight:
                 out[idx] += self._light(light, p[idx], n[idx], ng[idx], int(k), rng,
                                         strata.subset(idx) if strata is not None else None,
                                         li + 1)
+        return out
+
+    def _one_of(self, p, n, ng, samples, rng):
+        """One light source per point, picked in proportion to what each would give it
+        unshadowed (a tenth of the odds spread evenly, so that every light that reaches
+        the point can be picked: unbiased), its light divided by the odds."""
+        lights = len(self.lights)
+        weight = np.stack([unshadowed(light, p, n) for light in self.lights], axis=1)
+        total = weight.sum(axis=1, keepdims=True)
+        odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
+                        1.0 / lights)
+        pick = np.minimum((np.cumsum(odds, axis=1) < rng.random(len(p))[:, None]).sum(axis=1),
+                          lights - 1)
+        out = np.zeros((len(p), 3))
+        for li, light in enumerate(self.lights):
+            idx = np.flatnonzero(pick == li)
+            if len(idx):
+                e = self._light(light, p[idx], n[idx], ng[idx], samples, rng, None, li + 1)
+                out[idx] = e / odds[idx, li][:, None]
         return out
 
     # -- emitting geometry -------------------------------------------------------------

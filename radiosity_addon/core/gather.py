@@ -142,9 +142,10 @@ class _Gather:
 
     def _parts(self, p, n, ng, rays, light_samples, rng, nested: bool,
                strata: Strata | None = None) -> Gathered:
-        """``nested``: a gather from gather hits, which re-evaluates nothing it hits."""
+        """``nested``: a gather from gather hits, which re-evaluates nothing it hits
+        (and samples one light source per hit: the gather averages their noise)."""
         e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=rays,
-                                          strata=strata)
+                                          strata=strata, one_light=nested)
         indirect, emitted, inv_d, rows, sky = self._gather(p, n, ng, rays, light_samples, rng,
                                                            nested, strata)
         hit_distance = 1.0 / np.maximum(inv_d, 1e-12)
@@ -327,7 +328,7 @@ class FinalGather(_Gather):
         short = np.flatnonzero(near)
         if len(short):
             js, ss, x, nh = self._hit_points(rays, short)
-            e = self.direct.irradiance(x, nh, nh, SHORT_HIT_SAMPLES, rng)
+            e = self.direct.irradiance(x, nh, nh, SHORT_HIT_SAMPLES, rng, one_light=True)
             tri = self.mesh.tris[js]
             us, vs = rays.u[short, None], rays.v[short, None]
             ind = (

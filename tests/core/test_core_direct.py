@@ -102,7 +102,9 @@ def test_emitting_square_matches_the_rectangle_form_factor():
     sc.reflectance = np.array([[RHO] * 3, [0.0] * 3])
     sc.emission = np.array([[0.0] * 3, [10.0] * 3])
     # σ ≈ 0.15 % per vertex at these counts (0.7 % at 256 + 512): the 1 % bound is 6σ
-    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024, seed=2))
+    # (every point all its rays: the noise is that of the counts, not of a threshold)
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024,
+                                seed=2, noise_threshold=0))
     centre = int(np.argmin(np.linalg.norm(sc.vertices[:n0], axis=1)))
     got = vertex_values(sc, res)[centre, 0]
     # the emitter is black (ρ = 0): nothing bounces back; floor sees only the square
@@ -124,7 +126,9 @@ def test_area_light_is_a_rectangle_emitter():
         )
     ]
     # σ ≈ 0.15 % per vertex at these counts (0.7 % at 256 + 512): the 1 % bound is 6σ
-    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024, seed=2))
+    # (every point all its rays: the noise is that of the counts, not of a threshold)
+    res = bake(sc, BakeSettings(max_element_size=0.5, light_samples=1024, gather_rays=1024,
+                                seed=2, noise_threshold=0))
     centre = int(np.argmin(np.linalg.norm(sc.vertices, axis=1)))
     want = RHO * 10.0 * 4 * rect_corner_ff(0.5, 0.5, 0.5)
     assert vertex_values(sc, res)[centre, 0] == pytest.approx(want, rel=0.01)
@@ -430,3 +434,39 @@ def test_many_lamps_share_the_shadow_rays_without_bias():
     assert rays_shared < 0.5 * rays_all, got
     assert err_shared < 1.2 * err_all, got
     assert abs(bias_shared - 1) < 0.01 and abs(bias_all - 1) < 0.01, got
+
+
+def test_one_light_per_point_is_unbiased():
+    """Inside a gather (hits re-evaluated exactly) each point samples one light source,
+    picked by what each would give it: on average the same light as sampling them all,
+    including a lamp the pick's estimate gives nothing (a spot aimed away)."""
+    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.raycast import make_engine
+
+    sc = floor(size=4.0, cuts=8)
+    blocker, bt = grid_quad([(-0.3, -0.3, 0.5), (-0.3, 0.3, 0.5), (0.3, 0.3, 0.5),
+                             (0.3, -0.3, 0.5)], 1)
+    tris = np.concatenate([sc.vertices[sc.triangles], blocker[bt]])
+    engine = make_engine(tris.astype(np.float32), 2)
+    lights = [
+        SunLight(np.array([0.3, 0.1, 1.0]) / np.linalg.norm([0.3, 0.1, 1.0]),
+                 np.array([2.0, 2.0, 2.0]), angle=0.1),
+        PointLight(np.array([1.0, 0.5, 0.8]), np.array([3.0, 1.0, 1.0]), radius=0.1),
+        AreaLight(np.array([-1.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0]),
+                  np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), 0.5, 0.5,
+                  np.array([1.0, 2.0, 4.0])),
+        SpotLight(np.array([0.0, -1.0, 0.6]), np.array([0.0, 0.0, -1.0]),
+                  np.array([2.0, 2.0, 0.5]), np.cos(np.radians(20)), 0.2),
+    ]
+    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
+                                   np.zeros((0, 3)))
+    dl = DirectLight(engine, empty, lights, 1e-5)
+    rng = np.random.default_rng(1)
+    p = np.c_[rng.uniform(-1.8, 1.8, (400, 2)), np.zeros(400)]
+    n = np.tile([0.0, 0.0, 1.0], (400, 1))
+    want = dl.irradiance(p, n, n, 4096, rng)
+    got = np.mean([dl.irradiance(p, n, n, 8, rng, one_light=True) for _ in range(200)],
+                  axis=0)
+    assert got.sum(axis=0) == pytest.approx(want.sum(axis=0), rel=0.01)
+    lit = want[:, 0] > 0.1 * want[:, 0].max()
+    assert np.median(np.abs(got[lit, 0] / want[lit, 0] - 1)) < 0.05

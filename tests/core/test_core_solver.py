@@ -1,5 +1,7 @@
 """Progressive shooting against closed forms, conservation laws and full-matrix gathering."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from reference_gathering import form_factor_rows, gather_solve
@@ -39,7 +41,9 @@ def test_white_furnace():
     # 128 + 256 bring the worst of 16 seeds to 0.84 %, which the 1 % bound can hold.
     rho, e = 0.6, 1.0
     more = Tuning(element_light_samples=128, element_gather_rays=256)
-    job, res = run(closed_box(cuts=2, rho=rho, emission=e), COARSE, more)
+    # (every point all its rays: the noise is that of the counts, not of a threshold)
+    job, res = run(closed_box(cuts=2, rho=rho, emission=e), replace(COARSE, noise_threshold=0),
+                   more)
     want = e / (1 - rho)
     # the output (vertex values) everywhere; the element solution per face
     assert np.allclose(res.corner_radiance, want, rtol=0.01)
