@@ -22,7 +22,7 @@ from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
 from .strata import Strata
 
-CHUNK_POINTS = 2048
+CHUNK_RAYS = 1 << 21  # points × samples evaluated at once (bounds the temporaries)
 LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
 
 
@@ -97,9 +97,10 @@ def _offset_origin(points: np.ndarray, geo_normal: np.ndarray, eps: float) -> np
     return points + geo_normal * eps
 
 
-def unshadowed(light, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+def unshadowed(light, p: np.ndarray, n: np.ndarray, coarse: bool = False) -> np.ndarray:
     """(m,) luminance of the irradiance ``light`` would give points ``p`` (normals ``n``)
-    with nothing in the way: cheap, for sharing shadow rays, not for the result."""
+    with nothing in the way: cheap, for sharing shadow rays, not for the result.
+    ``coarse``: an area light from its centre only (enough to pick one light by)."""
     if isinstance(light, SunLight):
         d = normalize(np.asarray(light.direction, float))
         spread = np.sin(light.angle / 2)  # a wide sun still reaches past the horizon
@@ -108,8 +109,9 @@ def unshadowed(light, p: np.ndarray, n: np.ndarray) -> np.ndarray:
     if isinstance(light, AreaLight):
         au, av = np.asarray(light.axis_u, float), np.asarray(light.axis_v, float)
         c = np.asarray(light.center, float)
-        pts = [c] + [c + 0.5 * (su * light.size_u * au + sv * light.size_v * av)
-                     for su in (-1, 1) for sv in (-1, 1)]
+        pts = [c] + ([] if coarse else
+                     [c + 0.5 * (su * light.size_u * au + sv * light.size_v * av)
+                      for su in (-1, 1) for sv in (-1, 1)])
         area = light.size_u * light.size_v
         nl = normalize(np.asarray(light.normal, float))
         total = np.zeros(len(p))
@@ -177,8 +179,10 @@ class DirectLight:
         ``one_light``: each point samples one light source, picked at random (for the
         many points inside a gather, whose noise the gather averages)."""
         out = np.zeros((len(points), 3))
-        for s in range(0, len(points), CHUNK_POINTS):
-            sl = slice(s, s + CHUNK_POINTS)
+        # many points with few samples (gather hits) go in big chunks: per-call overhead
+        chunk = max(2048, CHUNK_RAYS // max(samples, 1))
+        for s in range(0, len(points), chunk):
+            sl = slice(s, s + chunk)
             # geometry from the point itself; only the shadow rays start off the surface
             p = points[sl]
             st = strata.subset(np.arange(len(points))[sl]) if strata is not None else None
@@ -218,7 +222,8 @@ class DirectLight:
         unshadowed (a tenth of the odds spread evenly, so that every light that reaches
         the point can be picked: unbiased), its light divided by the odds."""
         lights = len(self.lights)
-        weight = np.stack([unshadowed(light, p, n) for light in self.lights], axis=1)
+        weight = np.stack([unshadowed(light, p, n, coarse=True) for light in self.lights],
+                          axis=1)
         total = weight.sum(axis=1, keepdims=True)
         odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
                         1.0 / lights)
