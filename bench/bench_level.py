@@ -1,6 +1,6 @@
 """Radiosity Bake against Cycles on a game level: the village square (issue #16).
 
-    .venv/bin/python bench/bench_level.py              # full run (≈ 15-20 min on 2 cores)
+    .venv/bin/python bench/bench_level.py              # ≈ 15 min on 2 cores, 4 min cached
     .venv/bin/python bench/bench_level.py --quick --out /tmp/q   # smoke run, about a minute
 
 ``--quick`` uses the small version of the level (``level_scene.py --small``: a few of
@@ -24,15 +24,20 @@ What a user sees, on both sides:
 * **Reference** = mean of ``--ref-runs`` Cycles runs (seeds 1, 2, ...) at
   ``--ref-samples``; their spread is its own noise, removed from errors in quadrature.
 * **Curve**: Cycles at a few low sample counts (seed 0), each timed (the ``object.bake``
-  call: sync, BVH, path tracing, write-back); error = c/√spp fitted, time interpolated
-  linearly in spp: Cycles' time at our error, and the equal-error speed ratio.
+  call: sync, BVH, path tracing, write-back; and the process's CPU time); error = c/√spp
+  fitted, time = a + b·spp by least squares through every Cycles run (the reference's
+  too: single runs on a shared machine vary by up to 2×): Cycles' time at our error,
+  and the equal-error speed ratio, in wall and in CPU time.
 * **Error**: relative RMSE over the visible, non-emitting corners, RGB together,
   sqrt(mean((ours - ref)²)) / mean(ref), overall and per kind of object. A corner is
   *hidden* when at least half of 32 cosine-weighted rays from a point just inside its
   face (2 % of the way to the face's centre, lifted 1e-6 of the scene's diagonal along
   its normal) hit the back of a face: it lies inside or under closed geometry (crate
   bottoms on the paving, the paving under houses and crates, stacked crates' touching
-  faces, wall tops under the roofs, pillar ends in the colonnade's slab).
+  faces, wall tops under the roofs, pillar ends in the colonnade's slab). A visible
+  corner is at a *contact* when a quarter of those rays hit something closer than
+  ``CONTACT`` of the diagonal (another surface meets its face there); errors are also
+  given over those and the other ("open") corners apart.
 
 Every Cycles run is cached in ``--cache`` (bench/cache/), keyed by the scene builder's
 source, the Blender version, samples, seed and REFERENCE_VERSION; so is the scene.
