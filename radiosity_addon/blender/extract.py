@@ -19,8 +19,9 @@ import numpy as np
 
 from ..core.errors import BakeInputError
 from ..core.scene import SceneInput
+from . import material_bake
 from .lights import convert_light
-from .materials import material_response
+from .materials import MAX_REFLECTANCE, material_response, plain_response
 from .report import COPY, GEOMETRY, MATERIAL, SHARED, SKIPPED, BakeWarning, warn
 from .scope import MESH_TYPES
 from .world import world_light
@@ -170,6 +171,7 @@ class _MeshData:
     tri_verts: np.ndarray  # (T, 3)
     tri_loops: np.ndarray  # (T, 3)
     tri_mat: np.ndarray  # (T,)
+    tri_poly: np.ndarray  # (T,)
     tri_smooth: np.ndarray  # (T,)
     corner_normals: np.ndarray | None  # (L, 3)
     loop_verts: np.ndarray  # (L,)
@@ -203,7 +205,8 @@ def _read_mesh(mesh) -> _MeshData:
     edge_of_loop = _get(mesh.loops, "edge_index", nl, np.int32)
     ne = len(mesh.edges)
     closed = bool(ne) and bool(np.all(np.bincount(edge_of_loop, minlength=ne) == 2))
-    return _MeshData(co, tri_verts, tri_loops, tri_mat, tri_smooth, cn, loop_verts, npoly, closed)
+    return _MeshData(co, tri_verts, tri_loops, tri_mat, tri_poly, tri_smooth, cn, loop_verts,
+                     npoly, closed)
 
 
 def _same_topology(orig_mesh, data: _MeshData) -> bool:
@@ -237,19 +240,78 @@ class _Builder:
         self.emission: list[np.ndarray] = []
         self.warnings: list[BakeWarning] = []
         self.target_data: list[tuple] = []  # (source object, original mesh, _MeshData)
+        self.originals: list = []  # per material index: the original material (or None)
+        self.scans: list = []  # per material index: material_bake.MaterialScan, or None
+        self.fallback_notes: dict = {}  # index -> note of the one-colour reading
+        self.units: list = []  # material_bake.Unit: triangles Cycles evaluates
+        self.shared: dict = {}  # occurrences of a mesh that share an evaluation
+        self.copies: list = []  # (core triangles, core triangles they copy)
+        self.attributes: dict = {}  # mesh pointer -> material_bake.MeshAttributes
 
-    def material(self, mat) -> int:
+    def material(self, mat, evaluate: bool = True) -> int:
+        """Index of ``mat`` in the material table. Plain values are read here; anything
+        else Cycles evaluates later (``evaluate``), with its one-colour reading
+        (material_response) kept for where it cannot."""
         key = None if mat is None else _key(mat.original)
         idx = self.mat_index.get(key)
         if idx is None:
-            refl, em, note = material_response(None if mat is None else mat.original)
-            if note:
-                warn(self.warnings, MATERIAL, "" if mat is None else mat.original.name, note)
+            orig = None if mat is None else mat.original
             idx = len(self.reflectance)
+            plain = plain_response(orig) if evaluate else None
+            found = None
+            if plain is None:
+                refl, em, note = material_response(orig)
+                if evaluate:
+                    found = material_bake.scan(orig)
+                    if note:
+                        self.fallback_notes[idx] = note
+                elif note:
+                    warn(self.warnings, MATERIAL, orig.name, note)
+            else:
+                refl, em, note = plain
+                if note:
+                    warn(self.warnings, MATERIAL, "" if orig is None else orig.name, note)
             self.mat_index[key] = idx
             self.reflectance.append(refl)
             self.emission.append(em)
+            self.originals.append(orig)
+            self.scans.append(found)
         return idx
+
+    def add_units(self, src_obj, ptr, keep, tri_mats, data, attrs, tv, tl, world, matrix,
+                  flipped) -> None:
+        """The occurrence's triangles whose materials Cycles evaluates, one unit per
+        space; occurrences of one mesh share a unit where the material allows."""
+        core = self.nt + np.arange(len(tv))
+        spaces = np.array([s.space if s is not None else "" for s in self.scans], object)
+        space_of = spaces[tri_mats]
+        for space in np.unique(space_of[space_of != ""]):
+            sel = np.flatnonzero(space_of == space)
+            shareable = space != material_bake.WORLD and ptr is not None
+            key = (ptr, space, src_obj.session_uid if space == material_bake.OWN else None)
+            if shareable:
+                seen = self.shared.get(key)
+                if seen is not None and np.array_equal(seen[0], keep) and np.array_equal(
+                        seen[1], tri_mats):
+                    self.copies.append((core[sel], seen[2][sel]))
+                    continue
+                self.shared.setdefault(key, (keep, tri_mats, core))
+            local = data.co[tv[sel]]
+            if space == material_bake.GENERATED:
+                corners = material_bake.generated_coordinates(local, attrs.texspace)
+            elif space in (material_bake.OBJECT, material_bake.OWN):
+                corners = local
+            else:
+                corners = world[tv[sel]]
+            self.units.append(material_bake.Unit(
+                tris=core[sel], world=world[tv[sel]], corners=corners,
+                material=tri_mats[sel],
+                values=material_bake.corner_values(attrs, tv[sel], tl[sel],
+                                                   data.tri_poly[keep][sel]),
+                flipped=flipped, space=str(space),
+                owner=src_obj if space == material_bake.OWN else None,
+                matrix=matrix, texspace=attrs.texspace,
+            ))
 
 
 def _occurrence_flags(objs) -> dict:
@@ -273,7 +335,8 @@ def _occurrence_flags(objs) -> dict:
 
 
 def extract_scene(depsgraph, objects, *, include_lights: bool = True,
-                  include_world: bool = True, receivers=None) -> Extraction:
+                  include_world: bool = True, receivers=None,
+                  evaluate_materials: bool = True) -> Extraction:
     """Build the core input from ``objects`` (originals, e.g. from ``collect_objects``).
 
     Every occurrence of those objects in ``depsgraph.object_instances`` is included, also
@@ -282,6 +345,8 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
     per-object switch ``receives_bake`` can turn receiving off too.  Lights are taken
     from the whole depsgraph (a light need not be in the bake scope to shine on it).
     Edit-mode meshes are flushed first (see ``flush_edit_mode``).
+    Materials that are not plain values are evaluated by Cycles over their surfaces
+    (material_bake); ``evaluate_materials=False`` reads them as one colour each.
     Raises BakeInputError for non-finite geometry, naming the object."""
     objects = list(objects)
     flush_edit_mode(objects)
@@ -333,6 +398,7 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
             except RuntimeError:
                 mesh = None
             temp_owner = ob
+        attrs = ptr = None
         try:
             if mesh is None:
                 data = None
@@ -344,6 +410,14 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
             else:
                 data = _read_mesh(mesh)
             slots = [s.material for s in ob.material_slots] or [None]
+            mat_ids = np.array([b.material(m, evaluate_materials) for m in slots], np.int64)
+            if data is not None and any(b.scans[i] is not None for i in mat_ids):
+                # read while a converted mesh still exists (to_mesh_clear below)
+                attrs = b.attributes.get(ptr) if ptr is not None else None
+                if attrs is None:
+                    attrs = material_bake.read_attributes(mesh)
+                    if ptr is not None:
+                        b.attributes[ptr] = attrs
         finally:
             if temp_owner is not None:
                 temp_owner.to_mesh_clear()
@@ -380,8 +454,10 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         tv, tl = tv[keep], tl[keep]
         nt = len(tv)
 
-        mat_ids = np.array([b.material(m) for m in slots], dtype=np.int64)
         slot = np.clip(data.tri_mat[keep].astype(np.int64), 0, len(slots) - 1)
+        if attrs is not None:
+            b.add_units(src_obj, ptr, keep, mat_ids[slot], data, attrs, tv, tl, world, matrix,
+                        flipped)
 
         flags_in = _occurrence_flags([src_obj, instancer])
         bits = 0
@@ -456,10 +532,13 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         lights = list(lights) + world_suns
     normals = b.normals
     corner_normals = None if any(n is None for n in normals) else np.concatenate(normals)
+    tri_material = np.concatenate(b.materials).astype(np.int64)
+    vertices = np.concatenate(b.vertices)
+    surface = _evaluate_materials(b, depsgraph.scene, vertices, tri_material)
     scene = SceneInput(
-        vertices=np.concatenate(b.vertices),
+        vertices=vertices,
         triangles=np.concatenate(b.triangles).astype(np.int64),
-        tri_material=np.concatenate(b.materials).astype(np.int64),
+        tri_material=tri_material,
         reflectance=np.array(b.reflectance, dtype=np.float64).reshape(-1, 3),
         emission=np.array(b.emission, dtype=np.float64).reshape(-1, 3),
         tri_flags=np.concatenate(b.flags),
@@ -467,10 +546,62 @@ def extract_scene(depsgraph, objects, *, include_lights: bool = True,
         lights=lights,
         sky=sky,
         environment=environment,
+        **surface,
     )
     tri_target = np.repeat(np.arange(len(b.targets), dtype=np.int64),
                            [t.tri_count for t in b.targets])
     return Extraction(scene=scene, targets=b.targets, warnings=b.warnings, tri_target=tri_target)
+
+
+def _names(materials: list, most: int = 6) -> str:
+    shown = ", ".join(f"'{m.name}'" for m in materials[:most])
+    return shown + (f" and {len(materials) - most} more" if len(materials) > most else "")
+
+
+def _evaluate_materials(b: _Builder, scene, vertices: np.ndarray, tri_material) -> dict:
+    """SceneInput's per-corner and texture values from Cycles (empty where every
+    material is plain values), and the report of what was read how. Where Cycles
+    fails, the materials keep their one-colour reading and the report says why."""
+    if not b.units:
+        return {}
+    cyc = [i for i, s in enumerate(b.scans) if s is not None]
+    mats = [b.originals[i] for i in cyc]
+    direct = [m for i, m in enumerate(b.originals) if b.scans[i] is None and m is not None]
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
+    world = np.concatenate([u.world for u in b.units])
+    spacing = material_bake.spacing_for(
+        diagonal, lambda s: material_bake.cuts_for(world, s), len(world))
+    emits = [s is not None and s.emits for s in b.scans]
+    osl = bool(getattr(getattr(scene, "cycles", None), "shading_system", False))
+    try:
+        ev = material_bake.evaluate(b.units, b.originals, emits, spacing, osl)
+    except Exception as exc:  # noqa: BLE001 - the bake goes on with one colour each
+        warn(b.warnings, MATERIAL, "",
+             f"Cycles could not evaluate {_names(mats)} ({exc}): they bake with one colour "
+             "each, an image's average or the viewport colour")
+        for i, note in b.fallback_notes.items():
+            warn(b.warnings, MATERIAL, b.originals[i].name, note)
+        return {}
+    for i in cyc:
+        m, s = b.originals[i], b.scans[i]
+        notes = list(s.notes)
+        if ev.brightest[i] >= 1.0:
+            notes.append(f"albedo up to {ev.brightest[i]:.3f} clamped to {MAX_REFLECTANCE}")
+        if notes:
+            warn(b.warnings, MATERIAL, m.name, f"Material '{m.name}': " + "; ".join(notes))
+    copies = ((np.concatenate([c[0] for c in b.copies]), np.concatenate([c[1] for c in b.copies]))
+              if b.copies else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
+    rho = np.array(b.reflectance, float).reshape(-1, 3)[tri_material]
+    emit = np.array(b.emission, float).reshape(-1, 3)[tri_material]
+    corner_rho, corner_emit, texture = material_bake.scene_texture(
+        len(tri_material), rho, emit, ev, copies)
+    text = (f"Evaluated by Cycles over their surfaces ({ev.points:,} points, "
+            f"{ev.seconds:.1f} s): {_names(mats)}")
+    if direct:
+        text += f"; read from their plain values: {_names(direct)}"
+    warn(b.warnings, MATERIAL, "", text)
+    return {"corner_reflectance": corner_rho, "corner_emission": corner_emit,
+            "texture": texture}
 
 
 def _assign_write_modes(b: _Builder) -> None:

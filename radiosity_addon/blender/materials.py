@@ -1,9 +1,12 @@
 """Reduce a Blender material to what radiosity can use: diffuse albedo and emitted radiance.
 
 Radiosity only transports diffuse light, so a node tree is read for the few shaders whose
-diffuse part is well defined (Principled, Diffuse, Emission, plus Add/Mix of those).
-Anything else falls back to the material's viewport colour and says so in the note, so an
-artist can see why a bake does not match a render.  Node colours are scene-linear already.
+diffuse part is well defined (Principled, Diffuse, Emission, plus Add/Mix of those) with
+plain values: ``plain_response``. Anything else (textures, Mix or Color Ramp nodes,
+attributes, groups) Cycles evaluates over the surfaces (material_bake.py); where it
+cannot, ``material_response`` reduces an image to its average and anything else to the
+material's viewport colour, and says so in the note, so an artist can see why a bake
+does not match a render.  Node colours are scene-linear already.
 """
 
 from __future__ import annotations
@@ -17,13 +20,22 @@ DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)  # Cycles' default surface for objects wit
 MAX_REFLECTANCE = 0.999  # the core needs ρ < 1 so that inter-reflection converges
 
 
-def _color_input(socket, notes: list[str]) -> np.ndarray:
+class _Notes(list):
+    """The notes of one reading, and whether it may average images (``plain`` not)."""
+
+    def __init__(self, plain: bool = False):
+        super().__init__()
+        self.plain = plain
+
+
+def _color_input(socket, notes: _Notes) -> np.ndarray:
     """RGB of a colour input: its default value, or the average of a linked Image Texture."""
     out = linked_from(socket)
     if out is None:
         return np.array(socket.default_value[:3], dtype=np.float64)
     node = out.node
-    if node.bl_idname == "ShaderNodeTexImage" and not node.mute and out.identifier == "Color":
+    if (node.bl_idname == "ShaderNodeTexImage" and not node.mute and out.identifier == "Color"
+            and not notes.plain):
         if node.image is None:
             raise Unsupported(f"Image Texture '{node.name}' has no image")
         rgb, note = image_average_linear(node.image)
@@ -49,7 +61,7 @@ def _input(node, *names):
     raise Unsupported(f"node '{node.name}' lacks input {names[0]!r}")
 
 
-def _shader(out, notes: list[str], depth: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _shader(out, notes: _Notes, depth: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(reflectance, emission) of the closure produced by output socket ``out``."""
     if depth > 32:
         raise Unsupported("shader tree too deep")
@@ -97,31 +109,54 @@ def _closure_of(socket, notes, depth):
     return _shader(out, notes, depth + 1)
 
 
+def _read(material, notes: _Notes) -> tuple[np.ndarray, np.ndarray]:
+    """(reflectance, emission) of the material's surface; raises Unsupported."""
+    tree = material.node_tree
+    if not uses_nodes(material) or tree is None:
+        # Cycles renders a node-less material as a diffuse BSDF of the viewport colour.
+        return np.array(material.diffuse_color[:3], dtype=np.float64), np.zeros(3)
+    out = active_output(tree)
+    if out is None:
+        raise Unsupported("no Material Output node")
+    surf = linked_from(out.inputs["Surface"])
+    if surf is None:
+        raise Unsupported("nothing connected to the Material Output surface")
+    return _shader(surf, notes)
+
+
+def plain_response(material) -> tuple[np.ndarray, np.ndarray, str | None] | None:
+    """``material_response`` where the material is plain values only (every colour and
+    factor a number, no texture or other node feeding them): exact, and the same on
+    every point of its surfaces. None where Cycles has to evaluate it."""
+    if material is None:
+        return material_response(None)
+    notes = _Notes(plain=True)
+    try:
+        refl, em = _read(material, notes)
+    except Unsupported:
+        return None
+    return _finish(material, refl, em, notes)
+
+
 def material_response(material) -> tuple[np.ndarray, np.ndarray, str | None]:
-    """(reflectance rgb, emitted radiance rgb, note) of ``material`` for the radiosity core.
+    """(reflectance rgb, emitted radiance rgb, note) of ``material`` for the radiosity core,
+    one value for all its surfaces: an image is its average.
 
     ``note`` is None when the material was understood exactly; otherwise it names the
     material and what was approximated (fallback to viewport colour, clamping, ...)."""
     if material is None:
         return np.array(DEFAULT_REFLECTANCE), np.zeros(3), None
-    notes: list[str] = []
-    tree = material.node_tree
-    use_nodes = uses_nodes(material)
+    notes = _Notes()
     try:
-        if not use_nodes or tree is None:
-            # Cycles renders a node-less material as a diffuse BSDF of the viewport colour.
-            refl, em = np.array(material.diffuse_color[:3], dtype=np.float64), np.zeros(3)
-        else:
-            out = active_output(tree)
-            if out is None:
-                raise Unsupported("no Material Output node")
-            surf = linked_from(out.inputs["Surface"])
-            if surf is None:
-                raise Unsupported("nothing connected to the Material Output surface")
-            refl, em = _shader(surf, notes)
+        refl, em = _read(material, notes)
     except Unsupported as exc:
         notes.append(f"{exc}; using the viewport display colour")
         refl, em = np.array(material.diffuse_color[:3], dtype=np.float64), np.zeros(3)
+    return _finish(material, refl, em, notes)
+
+
+def _finish(material, refl, em, notes: list[str]) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """Values the core can take (finite, reflectance below 1), and the note."""
     refl = np.asarray(refl, dtype=np.float64)
     em = np.asarray(em, dtype=np.float64)
     if not (np.all(np.isfinite(refl)) and np.all(np.isfinite(em))):

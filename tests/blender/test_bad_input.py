@@ -482,9 +482,10 @@ def test_material_edge_cases(capfd):
         assert np.isfinite(c).all() and c.min() >= 0, obj.name
     # no material and empty slots are Cycles' default grey (0.8): alike at mirrored spots
     assert colors(empty).mean() == pytest.approx(colors(nomat).mean(), rel=0.15)
-    # a node group falls back to the viewport colour (under white light: its ratios)
+    # a node group is evaluated by Cycles: the grey of the Diffuse BSDF in it, not the
+    # viewport colour (under white light: its ratios)
     g = colors(group).mean(axis=0)
-    np.testing.assert_allclose(g / g[2], [0.5, 0.75, 1.0], rtol=0.05)
+    np.testing.assert_allclose(g / g[2], [1.0, 1.0, 1.0], rtol=0.05)
     # reflectance is clamped below 1 (white), negative emission is none
     b = colors(bright).mean(axis=0)
     np.testing.assert_allclose(b / b[2], 1.0, rtol=0.02)
