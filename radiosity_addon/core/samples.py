@@ -37,6 +37,9 @@ class Samples:
         return Samples(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
+NUDGE_SHARE = 0.02  # of the way from a corner to its face's centre, at most
+
+
 def corner_samples(
     positions: np.ndarray,  # (V, 3)
     tris: np.ndarray,  # (T, 3)
@@ -84,7 +87,13 @@ def corner_samples(
     nud = sum_rows(inv, normalize(toward), s)
     ng = normalize(sum_rows(inv, tri_normal[corner_tri], s))
     vpos = positions[vid[first]]
-    pos = vpos + normalize(nud) * np.where(_open_fans(tris, inv, s), nudge, 0.0)[:, None]
+    # Nudge at most a small share of the way to the nearest of the sample's face centres:
+    # the nudge is in scene units, and on a big level it would lift a small crate's
+    # corner off the ground it stands on, out of the contact shadow Cycles bakes there
+    near = np.full(s, np.inf)
+    np.minimum.at(near, inv, np.linalg.norm(toward, axis=1))
+    step = np.minimum(nudge, NUDGE_SHARE * near)
+    pos = vpos + normalize(nud) * np.where(_open_fans(tris, inv, s), step, 0.0)[:, None]
     pos += ng * _lift_above_faces(pos - vpos, ng, tri_normal[corner_tri], inv)[:, None]
     m = mat[first]
     shading = normalize(sum_rows(inv, nrm, s))

@@ -158,3 +158,33 @@ def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():
     for part in (rel[:k], rel[k:]):
         assert abs(part.mean()) < 0.01
         assert np.sqrt(np.mean(part**2)) < 0.01
+
+
+def test_output_points_stay_at_their_corners_in_a_big_scene():
+    # The box with a speck 150 m away: the scene's diagonal grows thirty-fold, and so
+    # does everything set in normalised units. The output points (nudged into their
+    # faces where a fan of corners is open, as at the box's bottom rows) must stay at
+    # their corners, where Cycles bakes: within 2 % of the way to their faces' centres,
+    # not a share of the scene's size (which on a game level lifted small crates'
+    # corners out of their contact shadows: 9.5 % error against Cycles, 2.3 % after).
+    from radiosity_addon.core.prepare import prepare
+
+    sc, n_box = scene(floor_grid())
+    speck = len(sc.vertices)
+    sc.vertices = np.concatenate([sc.vertices, [[150.0, 0, 0], [150.1, 0, 0], [150.0, 0.1, 0]]])
+    sc.triangles = np.concatenate([sc.triangles, [[speck, speck + 1, speck + 2]]])
+    sc.tri_material = np.concatenate([sc.tri_material, [0]])
+    sc.tri_flags = np.concatenate([sc.tri_flags, sc.tri_flags[:1]])
+    prep = prepare(sc, SETTINGS)
+    smp = prep.samples
+    moved = np.linalg.norm(smp.position - smp.vertex_position, axis=1) * prep.scale
+    # each sample's nearest face centre, through the corners that share it
+    cs = prep.corner_sample
+    corners = sc.vertices[sc.triangles]
+    reach = np.linalg.norm(corners.mean(axis=1)[:, None] - corners, axis=2)  # (T, 3)
+    nearest = np.full(len(smp), np.inf)
+    np.minimum.at(nearest, cs[cs >= 0], reach[cs >= 0])
+    nudged = moved > 1e-9
+    assert nudged.sum() > 100  # the box's borders are nudged
+    # (a sample may also rise above its faces' planes where they fold: a hair more)
+    assert (moved[nudged] <= 0.021 * nearest[nudged]).all(), moved.max()
