@@ -4,6 +4,7 @@ Runs the bake with Blender as a Python module (``pip install bpy``), with the sa
 as ``blender -c radiosity_bake``; ``python -m radiosity_addon bake --help`` lists them.
 """
 
+import os
 import sys
 
 PROG = "python -m radiosity_addon"
@@ -12,6 +13,20 @@ USAGE = f"""usage: {PROG} COMMAND [options]
 commands:
   bake    bake radiosity into .blend files ({PROG} bake --help)
 """
+
+
+def _fd_to_stderr() -> int:
+    """Point file descriptor 1 at stderr; returns the saved stdout."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    return saved
+
+
+def _restore_fd(saved: int) -> None:
+    sys.stdout.flush()
+    os.dup2(saved, 1)
+    os.close(saved)
 
 
 def main(argv=None) -> int:
@@ -24,19 +39,26 @@ def main(argv=None) -> int:
         sys.stderr.write(f"{USAGE}{PROG}: error: unknown command {command!r}\n")
         return 2
 
-    from .blender import cli
-
+    # Importing bpy logs (the OCIO config in use, ...) on stdout, which --json keeps for
+    # its one document: send it to stderr until the bake writes that
+    quiet = _fd_to_stderr() if "--json" in rest else None
     try:
-        ns = cli.build_parser(f"{PROG} bake").parse_intermixed_args(rest)
-    except cli.UsageError as exc:
-        sys.stderr.write(f"{exc}\n")
-        return cli.EXIT_USAGE
-    except cli.ParserExit as exc:
-        return exc.status
+        from .blender import cli
 
-    from . import register, unregister
+        try:
+            ns = cli.build_parser(f"{PROG} bake").parse_intermixed_args(rest)
+        except cli.UsageError as exc:
+            sys.stderr.write(f"{exc}\n")
+            return cli.EXIT_USAGE
+        except cli.ParserExit as exc:
+            return exc.status
 
-    register()
+        from . import register, unregister
+
+        register()
+    finally:
+        if quiet is not None:
+            _restore_fd(quiet)
     try:
         return cli.run_namespace(ns)
     finally:

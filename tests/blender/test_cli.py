@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("bpy")
+bpy = pytest.importorskip("bpy")
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT = 300
@@ -411,6 +411,22 @@ def test_json_outcome_on_stdout(blends, tmp_path):
     proc = run_cli("bake", tmp_path / "missing.blend", "-o", out, "--json")
     doc = json.loads(proc.stdout)
     assert proc.returncode == 1 and "no such file" in doc["error"]
+
+
+def test_json_stays_pure_when_blender_logs_at_import(blends, tmp_path):
+    # with OCIO set (as a parent process that imported bpy leaves it), importing bpy
+    # logs the config it uses on stdout, before the bake starts
+    import json
+
+    config = Path(bpy.utils.resource_path("LOCAL"), "datafiles", "colormanagement", "config.ocio")
+    env = dict(_env(), OCIO=str(config))
+    proc = subprocess.run(
+        [sys.executable, "-m", "radiosity_addon", "bake", str(blends["lit"]), "-o",
+         str(tmp_path / "b.blend"), "--json", *FAST],
+        capture_output=True, text=True, timeout=TIMEOUT, env=env, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["ok"]
+    assert "OCIO" in proc.stderr  # the message went somewhere after all
 
 
 def test_memory_estimate_is_shown_first_and_matches_the_peak(tmp_path):
