@@ -55,6 +55,11 @@ def refine_pass(
         share_samples=tuning.share_light_samples,
     )
     smp = element_vertex_samples(mesh, rho, emit, tuning.sample_nudge)
+    # A texture's albedo changes from element to element: it is the light's jumps that
+    # call for smaller elements, on whatever reflects at all
+    weight = smp.reflectance
+    if prep.corner_reflectance is not None:
+        weight = np.where(smp.reflectance.max(axis=1, keepdims=True) > 0, 1.0, 0.0)
     lum = np.zeros(len(smp))
 
     def work(sl: slice, rng: np.random.Generator) -> None:
@@ -62,7 +67,7 @@ def refine_pass(
             smp.position[sl], smp.normal[sl], smp.geo_normal[sl],
             tuning.refine_light_samples, rng,
         )
-        lum[sl] = luminance(smp.reflectance[sl] * e / np.pi)
+        lum[sl] = luminance(weight[sl] * e / np.pi)
 
     rays0 = occluder.rays_cast
     yield from chunks.run(len(smp), 4096, work)

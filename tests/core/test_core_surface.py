@@ -230,3 +230,17 @@ def test_bad_surface_values_are_refused(bad):
         tex = Texture(np.zeros(n, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(BakeInputError):
         BakeJob(replace(sc, corner_reflectance=rho, corner_emission=emit, texture=tex), FAST)
+
+
+def test_a_texture_does_not_refine_the_mesh():
+    # refinement follows the light's jumps, not the albedo's: a checker panel is cut as
+    # the same panel in its mean colour is
+    settings = replace(FAST, refinement_passes=2)
+    jobs = []
+    for values in ("checker", "mean"):
+        job = BakeJob(panel_scene(values), settings)
+        while not job.step(1.0):
+            pass
+        jobs.append(len(job.elements.mesh))
+    # (the checker's albedo jumps would add 11 %; what is left is sampling)
+    assert abs(jobs[0] / jobs[1] - 1.0) < 0.02 and jobs[1] > 4000  # refined from 800
