@@ -279,33 +279,54 @@ class _Lattice:
 
 
 def _cut(cuts: np.ndarray, flipped: np.ndarray, rng: np.random.Generator) -> _Lattice:
-    """Each triangle cut ``cuts`` times, every sub-triangle a fan of three round a
-    uniform point inside it (so that the point is a vertex of the bake)."""
+    """Each triangle cut ``cuts`` times, with a uniform point inside every sub-triangle.
+    The point is a vertex of one face: the largest of the three it makes with two of the
+    sub-triangle's corners (a third of it or more: never a sliver whose normal would
+    tilt). The faces are what Cycles' bake costs; lattice vertices in no face cost
+    nothing, but the triangle's own three corners are each put in a face too."""
     bary_parts, tri_parts, face_parts, face_tri_parts = [], [], [], []
     corner_vertex = np.zeros((len(cuts), 3), np.int64)
     inside = []
     offset = 0
     for k in np.unique(cuts):
+        k = int(k)
         sel = np.flatnonzero(cuts == k)
-        lb, sub = lattice(int(k))
+        n = len(sel)
+        lb, sub = lattice(k)
         p, s = len(lb), len(sub)
-        u = rng.random((2, len(sel), s))
-        inner = np.einsum("tsj,sjc->tsc", uniform_barycentric(u[0], u[1]), lb[sub])
-        vb = np.concatenate([np.broadcast_to(lb, (len(sel), p, 3)), inner], axis=1)
-        x = p + np.arange(s)
-        a, b, c = sub[:, 0], sub[:, 1], sub[:, 2]
-        local = np.concatenate([np.stack([a, b, x], 1), np.stack([b, c, x], 1),
-                                np.stack([c, a, x], 1)])
-        base = offset + np.arange(len(sel)) * (p + s)
-        faces = local[None] + base[:, None, None]
-        faces[flipped[sel]] = faces[flipped[sel]][..., [1, 0, 2]]  # the source's winding
+        u = rng.random((2, n, s))
+        w = uniform_barycentric(u[0], u[1])  # (n, s, 3) of the point in its sub-triangle
+        vb = np.concatenate([np.broadcast_to(lb, (n, p, 3)),
+                             np.einsum("tsj,sjc->tsc", w, lb[sub])], axis=1)
+        x = np.broadcast_to(p + np.arange(s), (n, s))
+        # fan face f leaves out corner f of the sub-triangle: (b, c), (c, a), (a, b)
+        fan = np.stack([sub[:, [1, 2]], sub[:, [2, 0]], sub[:, [0, 1]]], axis=1)  # (s, 3, 2)
+        pick = np.argmax(w, axis=2)  # the largest face leaves out the heaviest corner
+        faces = [np.concatenate([fan[np.arange(s), pick], x[..., None]], axis=2)]
+        # the triangle's corners (0,0), (k,0), (0,k) in up(0,0), up(k-1,0), up(0,k-1)
+        extra = []
+        for corner, sub_i in ((0, 0), (1, 2 * (k - 1)), (2, s - 1)):
+            has = pick[:, sub_i] != corner  # its face already holds the corner
+            # of the two faces with that corner, the larger leaves out the heavier other
+            others = [f for f in range(3) if f != corner]
+            best = np.where(w[:, sub_i, others[0]] >= w[:, sub_i, others[1]],
+                            others[0], others[1])
+            f = np.concatenate([fan[sub_i, best], x[:, sub_i, None]], axis=1)
+            extra.append(np.where(has[:, None], -1, f))
+        faces.append(np.stack(extra, axis=1))
+        base = offset + np.arange(n) * (p + s)
+        local = np.concatenate(faces, axis=1)  # (n, s + 3, 3), -1 rows unused
+        keep = local[..., 0] >= 0
+        local = local + base[:, None, None]
+        flip = flipped[sel]
+        local[flip] = local[flip][..., [1, 0, 2]]  # the source's winding
         bary_parts.append(vb.reshape(-1, 3))
         tri_parts.append(np.repeat(sel, p + s))
-        face_parts.append(faces.reshape(-1, 3))
-        face_tri_parts.append(np.repeat(sel, len(local)))
-        corner_vertex[sel] = base[:, None] + np.array([0, int(k), p - 1])
-        inside.append((sel, base[:, None] + x[None]))
-        offset += len(sel) * (p + s)
+        face_parts.append(local[keep])
+        face_tri_parts.append(np.broadcast_to(sel[:, None], keep.shape)[keep])
+        corner_vertex[sel] = base[:, None] + np.array([0, k, p - 1])
+        inside.append((sel, base[:, None] + p + np.arange(s)[None]))
+        offset += n * (p + s)
     return _Lattice(np.concatenate(bary_parts), np.concatenate(tri_parts),
                     np.concatenate(face_parts), np.concatenate(face_tri_parts),
                     corner_vertex, inside)
