@@ -10,9 +10,9 @@ _registered_modules = []
 
 
 def _modules():
-    from .blender import export, operators, panels, properties
+    from .blender import export, operators, panels, properties, relight
 
-    return (properties, operators, panels, export)
+    return (properties, operators, relight, panels, export)
 
 
 def register():

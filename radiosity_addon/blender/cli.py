@@ -174,6 +174,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "<attribute>_<Pass>: light (without the surface color), direct, "
                         "indirect, rays (where adaptive sampling spent its rays), ao "
                         "(ambient occlusion); 'none' for none")
+    output.add_argument("--light-groups", dest="light_groups",
+                        action=argparse.BooleanOptionalAction, default=None,
+                        help=_prop_help("light_groups"))
 
     solver = parser.add_argument_group("solver (0 = automatic where the panel says so)")
     fields, defaults = _solver_fields()
@@ -368,7 +371,7 @@ def apply_overrides(props, ns) -> None:
                                f"(at most {limit} bytes)")
             setattr(props, name, value)
     for name in ("exposure", "include_lights", "include_world", "preview_material",
-                 "byte_dither"):
+                 "byte_dither", "light_groups"):
         value = getattr(ns, name)
         if value is not None:
             setattr(props, name, value)

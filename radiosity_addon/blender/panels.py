@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import bpy
 
+from . import relight
 from .operators import RADIOSITY_OT_bake
 
 
@@ -103,6 +104,7 @@ def draw_output(layout, context) -> None:
     col.active = props.output_mode == "ATTRIBUTE"
     for name in ("pass_light", "pass_direct", "pass_indirect", "pass_rays", "pass_ao"):
         col.prop(props, name)
+    col.prop(props, "light_groups")
     sub = col.column()
     sub.active = props.pass_ao
     sub.prop(props, "ao_distance")
@@ -120,7 +122,8 @@ def _sub_draw(self, context):
 
 
 def _make_panels(prefix: str, **location) -> list:
-    """Main panel + Quality, Meshing, Convergence, Output sub-panels at one location."""
+    """Main panel + Quality, Meshing, Convergence, Output, Relight sub-panels at one
+    location."""
     main_id = f"RADIOSITY_PT_{prefix}"
 
     def main_draw(self, context):
@@ -134,6 +137,7 @@ def _make_panels(prefix: str, **location) -> list:
         ("meshing", "Meshing", draw_meshing),
         ("convergence", "Convergence", draw_convergence),
         ("output", "Output", draw_output),
+        ("relight", "Relight", relight.draw),
     ):
         attrs = {
             "bl_idname": f"{main_id}_{key}", "bl_label": label, "bl_parent_id": main_id,

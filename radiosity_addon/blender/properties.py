@@ -11,8 +11,10 @@ import dataclasses
 import bpy
 from bpy.props import (
     BoolProperty,
+    CollectionProperty,
     EnumProperty,
     FloatProperty,
+    FloatVectorProperty,
     IntProperty,
     PointerProperty,
     StringProperty,
@@ -58,6 +60,30 @@ def addon_preferences(context=None):
     context = context or bpy.context
     addon = context.preferences.addons.get(addon_package())
     return addon.preferences if addon is not None else None
+
+
+def _relight_changed(_group, context) -> None:
+    """A Relight strength or tint changed: mix the layers into the output again."""
+    from . import relight
+
+    relight.on_change(context.scene)
+
+
+class RadiosityRelightGroup(bpy.types.PropertyGroup):
+    """One light group's layer of the last bake and how Relight mixes it in."""
+
+    group: StringProperty(name="Light Group", description="The light group (empty: light "
+                          "in no light group)")
+    attribute: StringProperty(name="Layer", description="The attribute holding its light")
+    strength: FloatProperty(
+        name="Strength", description="Multiplies the group's light in the output attribute",
+        default=1.0, min=0.0, soft_max=10.0, update=_relight_changed,
+    )
+    tint: FloatVectorProperty(
+        name="Tint", description="Colour the group's light is multiplied by",
+        subtype="COLOR", size=3, default=(1.0, 1.0, 1.0), min=0.0, soft_max=1.0,
+        update=_relight_changed,
+    )
 
 
 class RadiosityBakeSettings(bpy.types.PropertyGroup):
@@ -296,6 +322,19 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         "distance. Attribute <Attribute>_AO",
         default=False,
     )
+    light_groups: BoolProperty(
+        name="Light Groups",
+        description="One layer per light group: the light of each of the view layer's "
+        "light groups (Object and World ▸ Light Group) in <Attribute>_LG_<group>, light "
+        "in no group in <Attribute>_LG_; they add up to the bake, and Relight mixes them "
+        "without baking again. A bake per group",
+        default=False,
+    )
+    relight_attribute: StringProperty(
+        name="Relight Attribute",
+        description="The output attribute the last light group bake's layers belong to",
+    )
+    relight_groups: CollectionProperty(type=RadiosityRelightGroup)
     ao_distance: FloatProperty(
         name="AO Distance",
         description="How far ambient occlusion looks (0 = the world's Ambient Occlusion "
@@ -386,7 +425,8 @@ class RadiosityPreferences(bpy.types.AddonPreferences):
         row.prop(self, "preview_interval")
 
 
-CLASSES = (RadiosityBakeSettings, RadiosityObjectSettings, RadiosityPreferences)
+CLASSES = (RadiosityRelightGroup, RadiosityBakeSettings, RadiosityObjectSettings,
+           RadiosityPreferences)
 
 
 def register() -> None:

@@ -18,6 +18,7 @@ LIBRARY = "library"  # linked from a library: read-only
 LIGHT = "light"  # a light is approximated or skipped
 WORLD = "world"  # the world is approximated (rendered, averaged) or partly ignored
 MATERIAL = "material"  # a material is approximated
+LIGHT_GROUPS = "light_groups"  # light group layers were not (all) made
 ENGINE = "engine"  # the ray engine (Blender's BVH where Embree is missing: slow)
 
 

@@ -27,7 +27,18 @@ import numpy as np
 
 from ..core.errors import BakeCancelled, BakeInputError
 from ..core.settings import BakeSettings
-from . import attributes, copies, extract, memory, properties, report, scope, viewport
+from . import (
+    attributes,
+    copies,
+    extract,
+    light_groups,
+    memory,
+    properties,
+    relight,
+    report,
+    scope,
+    viewport,
+)
 from .properties import DEFAULT_ATTRIBUTE_NAME, DEFAULT_COPIES_COLLECTION
 
 PREVIEW_SUFFIX = "_preview"
@@ -63,6 +74,7 @@ class BakeOptions:
     byte_dither: bool = True  # BYTE_COLOR: dithered against banding
     copies_topology: str = "AUTO"  # SOURCE, REFINED, AUTO (refined for Output: Copies)
     passes: tuple = ()  # of PASS_SUFFIXES' keys: more attributes beside the bake
+    light_groups: bool = False  # a layer per light group, <Attribute>_LG_<group>
 
     @property
     def exposure_factor(self) -> float:
@@ -85,6 +97,7 @@ class BakeOptions:
             byte_dither=props.byte_dither,
             copies_topology=props.copies_topology,
             passes=tuple(k for k in PASS_SUFFIXES if getattr(props, f"pass_{k}")),
+            light_groups=props.light_groups,
         )
 
     def pass_names(self) -> dict:
@@ -178,7 +191,7 @@ def _target_objects(extraction) -> list:
     return out
 
 
-def _check_name_is_free(plan: OutputPlan, opts: BakeOptions) -> None:
+def _check_name_is_free(plan: OutputPlan, opts: BakeOptions, more: tuple = ()) -> None:
     """Refuse, before solving, an output name (or a pass's) that a mesh already uses for
     something that is not a colour (``position``, a UV map, a weight...), or that Blender
     reserves on the baked copies."""
@@ -189,7 +202,7 @@ def _check_name_is_free(plan: OutputPlan, opts: BakeOptions) -> None:
     if opts.output_mode == "COPIES":
         return
     for mesh in plan.in_place:
-        for attr in (name, *opts.pass_names().values()):
+        for attr in (name, *opts.pass_names().values(), *more):
             old = mesh.attributes.get(attr)
             if old is not None and old.data_type not in attributes.COLOR_TYPES:
                 raise BakeInputError(f"Mesh '{mesh.name}' already has a non-colour attribute "
@@ -378,6 +391,13 @@ class BakeSession:
         self._edit = None
         self._preview_written = False
         self._started_at = 0.0
+        # light groups (Options.light_groups): the groups, the scene of each group that
+        # emits, solved one after the other; None: one solve of all light
+        self.groups: light_groups.Membership | None = None
+        self._notes: list = []  # warnings of the session itself
+        self._solves: list = []  # group indices, in solving order
+        self._solved: list = []  # their BakeResults so far
+        self._shots_before = 0
         self.state = "NEW"  # NEW, RUNNING, FINISHED, CANCELLED
 
     @classmethod
@@ -419,21 +439,36 @@ class BakeSession:
                 depsgraph, objects, receivers=receivers,
                 include_lights=opts.include_lights, include_world=opts.include_world,
             )
+            groups = self._light_groups(extraction, depsgraph)
             shown.restore()
             hidden.restore()
             targets = _target_objects(extraction)
             if not targets:
                 raise BakeInputError(self._nothing_to_bake())
             plan = OutputPlan.of(extraction, opts)
-            _check_name_is_free(plan, opts)
+            if groups is not None and plan.copy_triangles is not None:
+                self._note("Light groups need the light in place or on copies of the "
+                           "objects' own mesh (Copy Mesh: Refined Mesh keeps one layer)")
+                groups = None
+            layer_names = () if groups is None else tuple(
+                light_groups.layer_name(opts.attribute_name, g) for g in groups.groups)
+            _check_name_is_free(plan, opts, layer_names)
+            if groups is not None:
+                self._solves = [g for g in range(len(groups.groups))
+                                if light_groups.emits(
+                                    light_groups.group_scene(extraction.scene, groups, g))]
+                if not self._solves:  # nothing emits: the solve says so, as without groups
+                    groups = None
+            self.groups = groups
             # refined copies show the element mesh's vertices: gather at theirs as well
-            job = BakeJob(extraction.scene, self.settings,
+            job = BakeJob(self._scene_of(0, extraction), self.settings,
                           element_output=plan.copy_triangles,
                           engine_factory=self.engine_factory)
         except BaseException:
             shown.restore()
             hidden.restore()
             self._edit.restore()
+            self.groups = None
             raise
         self.extraction = extraction
         self.targets = targets
@@ -452,13 +487,39 @@ class BakeSession:
         self.state = "RUNNING"
 
     def step(self, budget_seconds: float) -> bool:
-        """Advance the solve by about ``budget_seconds``; True once it has finished."""
+        """Advance the solve by about ``budget_seconds``; True once it has finished (with
+        light groups: every group's solve, one after the other)."""
+        from ..core.job import BakeJob
+
         self._require("RUNNING")
-        return bool(self.job.step(budget_seconds))
+        end = time.perf_counter() + budget_seconds
+        while True:
+            if not self.job.step(max(end - time.perf_counter(), 0.0)):
+                return False
+            if len(self._solved) + 1 >= max(len(self._solves), 1):
+                return True
+            result = self.job.result()
+            self._solved.append(result)
+            self._shots_before += int(result.stats.get("shots", 0))
+            self._close_job()
+            self.job = BakeJob(self._scene_of(len(self._solved)), self.settings,
+                               element_output=self.plan.copy_triangles,
+                               engine_factory=self.engine_factory)
+            if time.perf_counter() >= end:
+                return False
 
     @property
     def progress(self):
-        return self.job.progress if self.job is not None else None
+        if self.job is None:
+            return None
+        p = self.job.progress
+        n = len(self._solves)
+        if n <= 1:
+            return p
+        i = len(self._solved)  # whole solves done: the fraction only grows
+        return dataclasses.replace(
+            p, fraction=(i + p.fraction) / n, shots=self._shots_before + p.shots,
+            remaining=p.remaining if i == n - 1 else None)
 
     @property
     def elapsed(self) -> float:
@@ -481,6 +542,8 @@ class BakeSession:
         """Write the partial solution into the temporary preview attribute and show it."""
         self._require("RUNNING")
         corners = self.job.preview_corners()
+        for done in self._solved:
+            corners = corners + done.corner_radiance
         attributes.write_corner_colors(
             self.extraction, corners, name=self.preview_name, data_type="FLOAT_COLOR",
             exposure=self.options.exposure_factor, warnings=[],  # warned once, at the end
@@ -522,11 +585,11 @@ class BakeSession:
         self._require("RUNNING")
         opts = self.options
         name = opts.attribute_name
-        warnings = list(self.extraction.warnings)
+        warnings = list(self.extraction.warnings) + self._notes
         backups = []  # attributes the new bake replaced, kept until everything is written
         pass_backups: list = []  # (attribute, its backups) per pass
         try:
-            result = self.job.result()
+            result, layers = self._results()
             if result.stats.get("ray_engine") not in (None, "embree"):
                 report.warn(warnings, report.ENGINE, "",
                             "Embree (embreex) is not available: rays were cast by Blender's "
@@ -567,6 +630,13 @@ class BakeSession:
                         exposure=1.0 if key == "ao" else opts.exposure_factor,
                         warnings=[], backups=pass_backups[-1][1], dither=opts.byte_dither,
                     )
+                for _group, attr, corners in layers:  # float: Relight mixes them
+                    pass_backups.append((attr, []))
+                    attributes.write_corner_colors(
+                        self.extraction, corners, name=attr, data_type="FLOAT_COLOR",
+                        exposure=opts.exposure_factor, warnings=[],
+                        backups=pass_backups[-1][1],
+                    )
                 # Instances, topology-changing modifiers, shared meshes: baked copies.
                 made = []
                 if self.plan.copies_only_where_needed:
@@ -603,6 +673,8 @@ class BakeSession:
         attributes.commit_backups(backups)
         for _attr, kept in pass_backups:
             attributes.commit_backups(kept)
+        if opts.output_mode == "ATTRIBUTE":
+            self._keep_layers([(g, attr) for g, attr, _ in layers])
         self.state = "FINISHED"
         self._close_job()
         if self.show_in_viewport:
@@ -640,6 +712,86 @@ class BakeSession:
         return self.finish()
 
     # --- helpers ----------------------------------------------------------------------
+
+    def _note(self, text: str) -> None:
+        report.warn(self._notes, report.LIGHT_GROUPS, "", text)
+
+    def _light_groups(self, extraction, depsgraph) -> light_groups.Membership | None:
+        """The light groups to bake a layer each of, or None (with a note why not)."""
+        opts = self.options
+        if not opts.light_groups:
+            return None
+        if opts.output_mode == "COPIES":
+            self._note("Light group layers are written in place only: baked copies carry "
+                       "all the light (set Output to Color Attribute for layers)")
+            return None
+        if not light_groups.view_layer_groups(self.view_layer):
+            self._note("Light Groups is on, but the view layer has no light groups (View "
+                       "Layer ▸ Light Groups): baked without layers")
+            return None
+        return light_groups.membership(
+            extraction, depsgraph, self.view_layer, self.scene.world,
+            include_lights=opts.include_lights, include_world=opts.include_world)
+
+    def _scene_of(self, i: int, extraction=None):
+        """The core input of solve ``i``: one light group's light, or all light."""
+        scene = (extraction or self.extraction).scene
+        if self.groups is None:
+            return scene
+        return light_groups.group_scene(scene, self.groups, self._solves[i])
+
+    def _results(self) -> tuple:
+        """(the result with all light, [(group, layer attribute, corner radiance)]): with
+        light groups the all-light corners are the sum of the groups' (radiosity is
+        linear in emission), as are the Light, Direct and Indirect passes; AO and Rays are
+        the first solve's."""
+        last = self.job.result()
+        if self.groups is None:
+            return last, []
+        results = self._solved + [last]
+        by_group = dict(zip(self._solves, results, strict=True))
+        shape = last.corner_radiance.shape
+        layers = [(group, light_groups.layer_name(self.options.attribute_name, group),
+                   by_group[g].corner_radiance if g in by_group else np.zeros(shape))
+                  for g, group in enumerate(self.groups.groups)]
+        passes = dict(results[0].corner_passes)
+        for key in ("light", "direct", "indirect"):
+            if key in passes:
+                passes[key] = sum(r.corner_passes[key] for r in results)
+        stats = dict(last.stats, light_group_solves=len(results))
+        for key in ("shots", "rays", "seconds"):
+            if key in stats:
+                stats[key] = sum(r.stats.get(key, 0) for r in results)
+        return dataclasses.replace(
+            last, corner_radiance=sum(r.corner_radiance for r in results),
+            corner_passes=passes, stats=stats), layers
+
+    def _keep_layers(self, layers: list) -> None:
+        """After an in-place bake: drop the meshes' light group layers of an earlier bake
+        of this attribute that this one did not write (they no longer add up to it), hand
+        the new ones to Relight, and write the output as their exact sum, as Relight at
+        strength 1 does."""
+        name = self.options.attribute_name
+        prefix = light_groups.layer_name(name, "")
+        keep = {attr for _g, attr in layers}
+        for mesh in self.meshes:
+            try:
+                stale = [a.name for a in mesh.attributes
+                         if a.name.startswith(prefix) and a.name not in keep]
+                for attr in stale:
+                    mesh.attributes.remove(mesh.attributes[attr])
+            except ReferenceError:
+                continue
+        props = getattr(self.scene, "radiosity", None)
+        if props is None:
+            return
+        if layers:
+            relight.set_groups(self.scene, name, layers)
+            relight.apply(self.scene)
+        elif props.relight_attribute == name:
+            relight.set_groups(self.scene, "", [])
+        else:
+            relight.invalidate()
 
     def _require(self, state: str) -> None:
         if self.state != state:
