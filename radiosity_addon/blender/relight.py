@@ -17,7 +17,7 @@ from bpy.app.handlers import persistent
 
 @dataclass
 class _MeshLayers:
-    layers: np.ndarray  # (G, L, 3) float32, in the order of the scene's relight_groups
+    layers: np.ndarray  # (3, L, G) float64: per channel, a matrix-vector product mixes
     out: np.ndarray  # (L, 4) float32 buffer, alpha 1
     loop_verts: np.ndarray | None  # (L,) for dithering byte outputs
 
@@ -61,8 +61,10 @@ def _meshes(scene) -> dict:
         if out.data_type == "BYTE_COLOR":
             verts = np.empty(n, np.int32)
             mesh.loops.foreach_get("vertex_index", verts)
-        found[mesh.name] = _MeshLayers(np.stack([_read(a, n) for a in layers]),
-                                       np.ones((n, 4), np.float32), verts)
+        stacked = np.stack([_read(a, n) for a in layers])  # (G, L, 3)
+        found[mesh.name] = _MeshLayers(
+            np.ascontiguousarray(stacked.transpose(2, 1, 0), np.float64),
+            np.ones((n, 4), np.float32), verts)
     _cache.clear()
     _cache[key] = found
     return found
@@ -75,13 +77,11 @@ def weights(scene) -> np.ndarray:
                     np.float64).reshape(-1, 3)
 
 
-def mix(layers: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Σ_g w[g] · layers[g] (float64 sums of the float32 layers: with unit weights the
-    exact sum the bake writes)."""
-    acc = np.zeros(layers.shape[1:], np.float64)
-    for layer, wg in zip(layers, w, strict=True):
-        acc += layer * wg
-    return acc
+def mix(layers: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """``out[:, c] = Σ_g w[g, c] · layers[c, :, g]``, in float64 (a sum of a few float32
+    layers is then exact: with unit weights the output is their sum, rounded once)."""
+    for c in range(3):
+        out[:, c] = layers[c] @ w[:, c]
 
 
 def apply(scene) -> list[str]:
@@ -101,7 +101,7 @@ def apply(scene) -> list[str]:
             invalidate()  # the mesh changed: read the layers again next time
             continue
         out = cached.out
-        out[:, :3] = mix(cached.layers, w)
+        mix(cached.layers, w, out)
         if cached.loop_verts is not None and attr.data_type == "BYTE_COLOR" and (
                 props.byte_dither):
             values = dither_to_bytes(out, cached.loop_verts)
