@@ -233,3 +233,12 @@ def test_cancel_and_failure_leave_no_layers_behind(monkeypatch):
     assert _attribute_names() == before
     assert not sc.radiosity.relight_groups
     assert relight.apply(sc) == []
+
+
+def test_command_line_flag_sets_the_option():
+    from radiosity_addon.blender import cli
+
+    sc = bpy.context.scene
+    for flag, want in (("--light-groups", True), ("--no-light-groups", False)):
+        cli.apply_overrides(sc.radiosity, cli.build_parser().parse_args([flag, "a.blend"]))
+        assert sc.radiosity.light_groups is want
