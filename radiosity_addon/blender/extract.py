@@ -247,6 +247,7 @@ class _Builder:
         self.shared: dict = {}  # occurrences of a mesh that share an evaluation
         self.copies: list = []  # (core triangles, core triangles they copy)
         self.attributes: dict = {}  # mesh pointer -> material_bake.MeshAttributes
+        self.digests: dict = {}  # mesh pointer -> material_bake.digest of its content
 
     def material(self, mat, evaluate: bool = True) -> int:
         """Index of ``mat`` in the material table. Plain values are read here; anything
@@ -281,14 +282,25 @@ class _Builder:
     def add_units(self, src_obj, ptr, keep, tri_mats, data, attrs, tv, tl, world, matrix,
                   flipped) -> None:
         """The occurrence's triangles whose materials Cycles evaluates, one unit per
-        space; occurrences of one mesh share a unit where the material allows."""
+        space; occurrences of one mesh (or of equal meshes) share a unit where the
+        material does not read world positions."""
         core = self.nt + np.arange(len(tv))
         spaces = np.array([s.space if s is not None else "" for s in self.scans], object)
         space_of = spaces[tri_mats]
+        digest = None
         for space in np.unique(space_of[space_of != ""]):
             sel = np.flatnonzero(space_of == space)
-            shareable = space != material_bake.WORLD and ptr is not None
-            key = (ptr, space, src_obj.session_uid if space == material_bake.OWN else None)
+            shareable = space != material_bake.WORLD
+            if shareable and digest is None:
+                # by content, not by datablock: copies of a mesh (Shift+D) would otherwise
+                # lie on one another in object space, which Cycles' bake is very slow at
+                digest = self.digests.get(ptr) if ptr is not None else None
+                if digest is None:
+                    digest = material_bake.digest(data.co, data.tri_verts, data.tri_loops,
+                                                  data.tri_poly, attrs)
+                    if ptr is not None:
+                        self.digests[ptr] = digest
+            key = (digest, space, src_obj.session_uid if space == material_bake.OWN else None)
             if shareable:
                 seen = self.shared.get(key)
                 if seen is not None and np.array_equal(seen[0], keep) and np.array_equal(
@@ -297,21 +309,37 @@ class _Builder:
                     continue
                 self.shared.setdefault(key, (keep, tri_mats, core))
             local = data.co[tv[sel]]
-            if space == material_bake.GENERATED:
-                corners = material_bake.generated_coordinates(local, attrs.texspace)
-            elif space in (material_bake.OBJECT, material_bake.OWN):
-                corners = local
-            else:
-                corners = world[tv[sel]]
+            own = space == material_bake.OWN
+            values = material_bake.corner_values(attrs, tv[sel], tl[sel],
+                                                 data.tri_poly[keep][sel])
+            redirect = set().union(*(self.scans[m].redirect for m in np.unique(tri_mats[sel])))
+            if material_bake.GENERATED in redirect:
+                values[material_bake.GENERATED] = (
+                    "FLOAT_VECTOR", material_bake.generated_coordinates(local, attrs.texspace))
+            if material_bake.OBJECT in redirect:
+                values[material_bake.OBJECT] = ("FLOAT_VECTOR", local)
+            if material_bake.OBJECT_NORMAL in redirect:
+                values[material_bake.OBJECT_NORMAL] = ("FLOAT_VECTOR", _local_normals(
+                    data, local, tl[sel], flipped))
             self.units.append(material_bake.Unit(
-                tris=core[sel], world=world[tv[sel]], corners=corners,
+                tris=core[sel], world=world[tv[sel]], corners=local if own else world[tv[sel]],
                 material=tri_mats[sel],
-                values=material_bake.corner_values(attrs, tv[sel], tl[sel],
-                                                   data.tri_poly[keep][sel]),
+                values={k: (kind, v.astype(np.float32)) for k, (kind, v) in values.items()},
                 flipped=flipped, space=str(space),
                 owner=src_obj if space == material_bake.OWN else None,
                 matrix=matrix, texspace=attrs.texspace,
             ))
+
+
+def _local_normals(data: _MeshData, local: np.ndarray, tri_loops: np.ndarray,
+                   flipped: bool) -> np.ndarray:
+    """(n, 3, 3) object-space shading normals at the corners (a Texture Coordinate
+    node's Normal): the mesh's corner normals, or its faces' (corners in core order)."""
+    if data.corner_normals is not None:
+        return data.corner_normals[tri_loops]
+    n = np.cross(local[:, 1] - local[:, 0], local[:, 2] - local[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    return np.repeat((-n if flipped else n)[:, None], 3, axis=1)
 
 
 def _occurrence_flags(objs) -> dict:
@@ -571,10 +599,9 @@ def _evaluate_materials(b: _Builder, scene, vertices: np.ndarray, tri_material) 
     world = np.concatenate([u.world for u in b.units])
     spacing = material_bake.spacing_for(
         diagonal, lambda s: material_bake.cuts_for(world, s), len(world))
-    emits = [s is not None and s.emits for s in b.scans]
     osl = bool(getattr(getattr(scene, "cycles", None), "shading_system", False))
     try:
-        ev = material_bake.evaluate(b.units, b.originals, emits, spacing, osl)
+        ev = material_bake.evaluate(b.units, b.originals, b.scans, spacing, osl)
     except Exception as exc:  # noqa: BLE001 - the bake goes on with one colour each
         warn(b.warnings, MATERIAL, "",
              f"Cycles could not evaluate {_names(mats)} ({exc}): they bake with one colour "

@@ -14,14 +14,17 @@ the output's albedo, as Cycles' own corner bake multiplies it; the points inside
 stratified samples an element averages (``core.scene.Texture``).
 
 Cycles' bake pays a fixed time for every object it bakes and reads every object of its
-scene again for each one, so triangles are merged into a few temporary objects by what
-their material reads of the object (``scan``): nothing, or world positions → world
-space; Object coordinates → object space; Generated coordinates (the default of
-procedural textures) → those coordinates, with the object's texture space undone; the
-object itself (Object Info, its properties) → an object of its own. Occurrences of one
-mesh share an evaluation unless their material reads world positions. Everything lives
-in a scene of its own that is removed afterwards, also on failure: the artist's scene,
-its selection, render engine and bake settings are never touched.
+scene again for each one, and it is many times slower where triangles lie on one
+another, so triangles go into one temporary object at their world places. A material
+that reads Generated coordinates (the default of procedural textures) or Object
+coordinates is baked as a temporary copy that reads them from attributes of the
+temporary mesh instead, computed from each object's own texture space and local
+positions (``scan`` finds what to redirect). Only a material that reads the object
+itself (Object Info, its properties) gets an object of its own. Occurrences of a mesh,
+or of meshes alike (Shift+D copies), share an evaluation unless their material reads
+world positions. Everything lives in a scene of its own, and it and the copies are
+removed afterwards, also on failure: the artist's scene, its selection, render engine
+and bake settings are never touched.
 """
 
 from __future__ import annotations
@@ -34,7 +37,10 @@ from ..core.geometry import uniform_barycentric
 from ..core.mesh import lattice
 from ..core.scene import Texture
 
-NONE, WORLD, OBJECT, GENERATED, OWN = "NONE", "WORLD", "OBJECT", "GENERATED", "OWN"
+NONE, WORLD, OWN = "NONE", "WORLD", "OWN"  # what a material reads of where it is
+# attributes the temporary mesh carries for materials redirected to them
+GENERATED, OBJECT, OBJECT_NORMAL = ("__radiosity_generated", "__radiosity_object",
+                                    "__radiosity_object_normal")
 SAMPLES_PER_DIAGONAL = 120  # sample spacing: a sixth of the automatic element size
 MAX_CUTS = 128
 MAX_POINTS = 4_000_000  # temporary vertices; the spacing widens to stay below
@@ -52,6 +58,7 @@ _OWN_NODES = {  # read the object (or its particles, instancer) itself
     "ShaderNodePointInfo", "ShaderNodeTexPointDensity", "ShaderNodeVectorTransform",
     "ShaderNodeScript",
 }
+_TEXCOORD = {"Generated": GENERATED, "Object": OBJECT, "Normal": OBJECT_NORMAL}
 _GEOMETRY_WORLD = {"Position", "Normal", "True Normal", "Incoming", "Tangent"}
 _SKIP_ATTRIBUTES = {"position", "material_index", "sharp_face", "sharp_edge", "custom_normal"}
 # data type -> (kind, foreach property, width)
@@ -69,8 +76,9 @@ _TYPES = {
 class MaterialScan:
     """What a material's nodes read of the object and whether it may emit."""
 
-    space: str  # NONE, WORLD, OBJECT, GENERATED or OWN (see the module docstring)
+    space: str  # NONE (nothing of where it is), WORLD (world positions) or OWN (the object)
     emits: bool
+    redirect: frozenset = frozenset()  # of GENERATED, OBJECT, OBJECT_NORMAL: read from attributes
     notes: list = field(default_factory=list)
 
     @property
@@ -92,44 +100,45 @@ def _linked(node, name: str) -> bool:
     return sock is not None and sock.is_linked
 
 
+def _reads(node) -> set:
+    """The object-space coordinates ``node`` reads (GENERATED, OBJECT, OBJECT_NORMAL)."""
+    kind = node.bl_idname
+    if kind == "ShaderNodeTexCoord":
+        return {attr for out, attr in _TEXCOORD.items() if _linked(node, out)
+                and not (out == "Object" and node.object is not None)}
+    if kind in _PROCEDURAL:
+        vec = node.inputs.get("Vector")
+        return {GENERATED} if vec is not None and not vec.is_linked else set()
+    return set()
+
+
 def scan(material) -> MaterialScan:
-    """Which space ``material``'s nodes read positions in, whether it may emit (an
+    """What ``material``'s nodes read of where they are, whether it may emit (an
     Emission, a Principled BSDF with emission, a Background or an unknown node), and
     what Cycles' bake reads otherwise than a bounce of light would."""
-    spaces: set[str] = set()
-    emits = False
+    world = own = emits = False
+    redirect: set = set()
     notes = []
     tree = material.node_tree
     for node in _nodes(tree) if tree is not None else ():
         kind = node.bl_idname
-        if kind == "ShaderNodeTexCoord":
-            if _linked(node, "Generated"):
-                spaces.add(GENERATED)
-            if _linked(node, "Object"):
-                spaces.add(OBJECT if node.object is None else WORLD)
-            if _linked(node, "Normal"):
-                spaces.add(OBJECT)
-            if any(_linked(node, n) for n in ("Camera", "Window", "Reflection")):
-                spaces.add(WORLD)
+        redirect |= _reads(node)
+        if kind == "ShaderNodeTexCoord" and (
+                any(_linked(node, n) for n in ("Camera", "Window", "Reflection"))
+                or (node.object is not None and _linked(node, "Object"))):
+            world = True
         elif kind == "ShaderNodeNewGeometry":
-            if any(_linked(node, n) for n in _GEOMETRY_WORLD):
-                spaces.add(WORLD)
+            world |= any(_linked(node, n) for n in _GEOMETRY_WORLD)
             if any(_linked(node, n) for n in ("Pointiness", "Parametric", "Random Per Island")):
                 notes.append("its Geometry node is read on a copy cut into small triangles")
-        elif kind in _PROCEDURAL:
-            vec = node.inputs.get("Vector")
-            if vec is None or not vec.is_linked:
-                spaces.add(GENERATED)
-        elif kind == "ShaderNodeTexImage" and node.projection == "BOX":
-            spaces.add(OBJECT)
         elif kind in ("ShaderNodeTexEnvironment", "ShaderNodeTexSky", "ShaderNodeCameraData"):
-            spaces.add(WORLD)
-        elif kind in _OWN_NODES:
-            spaces.add(OWN)
+            world = True
+        elif kind in _OWN_NODES or (kind == "ShaderNodeTexImage" and node.projection == "BOX"):
+            own = True
         elif kind == "ShaderNodeAttribute" and node.attribute_type in ("OBJECT", "INSTANCER"):
-            spaces.add(OWN)
+            own = True
         elif kind == "ShaderNodeUVMap" and node.from_instancer:
-            spaces.add(OWN)
+            own = True
         elif kind == "ShaderNodeLightPath":
             notes.append("its Light Path node is read as for a camera ray")
         elif kind in ("ShaderNodeAmbientOcclusion", "ShaderNodeBevel"):
@@ -143,11 +152,63 @@ def scan(material) -> MaterialScan:
             emits |= strength is None or strength.is_linked or strength.default_value != 0.0
         elif not kind.startswith(("ShaderNode", "Node")):
             emits = True  # a custom node: anything
-    if OWN in spaces or len(spaces - {NONE}) > 1:
-        space = OWN
-    else:
-        space = next(iter(spaces), NONE)
-    return MaterialScan(space, emits, notes)
+    space = OWN if own else WORLD if world else NONE
+    return MaterialScan(space, emits, frozenset() if own else frozenset(redirect), notes)
+
+
+def _attribute_node(tree, name: str):
+    node = tree.nodes.new("ShaderNodeAttribute")
+    node.attribute_type = "GEOMETRY"
+    node.attribute_name = name
+    return node
+
+
+def _needs_redirect(tree, depth: int = 0) -> bool:
+    return any(_reads(n) or (getattr(n, "node_tree", None) is not None and depth < 16
+                             and _needs_redirect(n.node_tree, depth + 1)) for n in tree.nodes)
+
+
+def _redirect(tree, groups: dict, made: list, depth: int = 0) -> None:
+    """In ``tree`` (a copy), read Generated and Object coordinates (and the object-space
+    normal) from the temporary mesh's attributes; node groups that read them are copied
+    (once each, into ``groups``) and redirected too."""
+    for node in list(tree.nodes):
+        sub = getattr(node, "node_tree", None)
+        if sub is not None and depth < 16 and _needs_redirect(sub):
+            copy = groups.get(sub.name)
+            if copy is None:
+                copy = groups[sub.name] = sub.copy()
+                made.append(copy)
+                _redirect(copy, groups, made, depth + 1)
+            node.node_tree = copy
+            continue
+        reads = _reads(node)
+        if not reads:
+            continue
+        if node.bl_idname == "ShaderNodeTexCoord":
+            for out, attr in _TEXCOORD.items():
+                if attr in reads:
+                    src = _attribute_node(tree, attr).outputs["Vector"]
+                    for link in list(node.outputs[out].links):
+                        tree.links.new(src, link.to_socket)
+        else:  # a procedural texture's implicit Generated coordinates
+            tree.links.new(_attribute_node(tree, GENERATED).outputs["Vector"],
+                           node.inputs["Vector"])
+
+
+def bake_materials(materials: list, scans: list, made: list) -> list:
+    """The materials the temporary mesh uses: each one itself, or (where it reads
+    object-space coordinates) a copy reading them from attributes; copies into ``made``."""
+    out, groups = [], {}
+    for mat, found in zip(materials, scans, strict=True):
+        if mat is None or found is None or not found.redirect or mat.node_tree is None:
+            out.append(mat)
+            continue
+        copy = mat.copy()
+        made.append(copy)
+        _redirect(copy.node_tree, groups, made)
+        out.append(copy)
+    return out
 
 
 @dataclass
@@ -188,6 +249,24 @@ def read_attributes(mesh) -> MeshAttributes:
     return MeshAttributes(arrays, render_uv, default_color, texspace)
 
 
+def digest(co: np.ndarray, tri_verts: np.ndarray, tri_loops: np.ndarray,
+           tri_poly: np.ndarray, attrs: MeshAttributes) -> bytes:
+    """A mesh's content as far as a material that does not read world positions sees
+    it: equal digests evaluate alike."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    for arr in (co, tri_verts, tri_loops, tri_poly, *attrs.texspace):
+        h.update(np.ascontiguousarray(arr).tobytes())
+        h.update(str(np.shape(arr)).encode())
+    for name in sorted(attrs.arrays):
+        domain, kind, arr = attrs.arrays[name]
+        h.update(f"{name}|{domain}|{kind}|{arr.shape}".encode())
+        h.update(arr.tobytes())
+    h.update(f"{attrs.render_uv}|{attrs.default_color}".encode())
+    return h.digest()
+
+
 def generated_coordinates(local: np.ndarray, texspace: tuple) -> np.ndarray:
     """Cycles' Generated coordinates of local positions: the texture space mapped to
     [0, 1]³ (an axis of size 0 reads 0.5)."""
@@ -198,11 +277,12 @@ def generated_coordinates(local: np.ndarray, texspace: tuple) -> np.ndarray:
 
 @dataclass
 class Unit:
-    """Triangles of one occurrence whose materials Cycles evaluates in one space."""
+    """Triangles of one occurrence whose materials read alike where they are (a
+    MaterialScan's space): Cycles evaluates them in one temporary object."""
 
     tris: np.ndarray  # (n,) core triangles
     world: np.ndarray  # (n, 3, 3) world corners (the lattice is sized in world units)
-    corners: np.ndarray  # (n, 3, 3) corners in the evaluation space
+    corners: np.ndarray  # (n, 3, 3) where they go: world corners, local ones for OWN
     material: np.ndarray  # (n,) index into the materials given to ``evaluate``
     values: dict  # name -> (kind, (n, 3, width) float32) attributes at the corners
     flipped: bool  # corners were reversed (mirroring matrix): the source faces the other way
@@ -248,18 +328,22 @@ class Evaluation:
 
 
 def cuts_for(world: np.ndarray, spacing: float) -> np.ndarray:
-    """(n,) lattice cuts of triangles (n, 3, 3): their longest edge over the spacing."""
+    """(n,) lattice cuts of triangles (n, 3, 3): their longest edge over the spacing; 0
+    (the corners alone, interpolated) for triangles under half the spacing, whose
+    corners sample the surface densely enough."""
     edges = np.linalg.norm(world - np.roll(world, 1, axis=1), axis=2).max(axis=1)
-    return np.clip(np.ceil(edges / spacing), 1, MAX_CUTS).astype(np.int64)
+    cuts = np.clip(np.ceil(edges / spacing), 1, MAX_CUTS).astype(np.int64)
+    return np.where(edges < 0.5 * spacing, 0, cuts)
 
 
 def spacing_for(diagonal: float, cuts_of, triangles: int) -> float:
-    """Sample spacing: 1/40 of the scene diagonal, wider where the points would pass
-    MAX_POINTS (every triangle keeps its corners and one point inside)."""
+    """Sample spacing: 1/120 of the scene diagonal, wider where the points would pass
+    MAX_POINTS (every triangle keeps its corners)."""
     spacing = diagonal / SAMPLES_PER_DIAGONAL
     for _ in range(32):
         k = cuts_of(spacing)
-        if int(((k + 1) * (k + 2) // 2 + k * k).sum()) <= max(MAX_POINTS, 4 * triangles):
+        points = np.where(k > 0, (k + 1) * (k + 2) // 2 + k * k, 3)
+        if int(points.sum()) <= max(MAX_POINTS, 3 * triangles):
             break
         spacing *= 1.5
     return spacing
@@ -292,6 +376,17 @@ def _cut(cuts: np.ndarray, flipped: np.ndarray, rng: np.random.Generator) -> _La
         k = int(k)
         sel = np.flatnonzero(cuts == k)
         n = len(sel)
+        if k == 0:  # the triangle itself
+            base = offset + 3 * np.arange(n)
+            faces = base[:, None] + np.array([0, 1, 2])
+            faces[flipped[sel]] = faces[flipped[sel]][:, [1, 0, 2]]
+            bary_parts.append(np.tile(np.eye(3), (n, 1)))
+            tri_parts.append(np.repeat(sel, 3))
+            face_parts.append(faces)
+            face_tri_parts.append(sel)
+            corner_vertex[sel] = base[:, None] + np.array([0, 1, 2])
+            offset += 3 * n
+            continue
         lb, sub = lattice(k)
         p, s = len(lb), len(sub)
         u = rng.random((2, n, s))
@@ -414,18 +509,20 @@ def _bake_scene(scene, objects: list, passes: list) -> None:
 
 
 def _bucket_key(unit: Unit) -> tuple:
-    """Units evaluated in one temporary object: per space, OWN per source object."""
+    """Units evaluated in one temporary object: all at their world places, OWN ones in
+    an object per source object."""
     if unit.space == OWN:
         return (OWN, unit.owner.session_uid if unit.owner is not None else 0)
-    return ({NONE: WORLD}.get(unit.space, unit.space), 0)
+    return (WORLD, 0)
 
 
-def evaluate(units: list, materials: list, emits: list, spacing: float,
+def evaluate(units: list, materials: list, scans: list, spacing: float,
              shading_system: bool = False, seed: int = 0) -> Evaluation:
     """Cycles' albedo and emission at the corners of ``units``' triangles and at one
     uniform point in each of their sub-triangles (``spacing`` apart). ``materials``:
-    the (original) materials the units' indices name, ``emits`` whether each may emit.
-    Raises what Cycles or Blender raise; nothing it made is left behind."""
+    the (original) materials the units' indices name, ``scans`` their MaterialScan (None
+    for those not evaluated). Raises what Cycles or Blender raise; nothing it made
+    (scene, objects, meshes, material and node group copies) is left behind."""
     import time
 
     import bpy
@@ -436,16 +533,18 @@ def evaluate(units: list, materials: list, emits: list, spacing: float,
     buckets: dict = {}
     for u in units:
         buckets.setdefault(_bucket_key(u), []).append(u)
-    made_meshes, made_objects = [], []
+    made_meshes, made_objects, made = [], [], []
+    emits = np.array([s is not None and s.emits for s in scans], bool)
     scene = None
     try:
+        baked = bake_materials(materials, scans, made)
         scene = bpy.data.scenes.new("radiosity_materials")
         _setup(scene, shading_system)
         plans = []
         for key, group in buckets.items():
             cuts = cuts_for(np.concatenate([u.world for u in group]), spacing)
             mesh, lat = _new_mesh(f"radiosity_materials_{len(plans)}", group, cuts,
-                                  materials, rng)
+                                  baked, rng)
             made_meshes.append(mesh)
             obj = bpy.data.objects.new(mesh.name, mesh)
             made_objects.append(obj)
@@ -453,13 +552,9 @@ def evaluate(units: list, materials: list, emits: list, spacing: float,
             if key[0] == OWN:
                 _like(obj, mesh, first)
                 obj.matrix_world = Matrix(first.matrix.tolist())
-            elif key[0] == GENERATED:  # positions are the Generated coordinates already
-                mesh.use_auto_texspace = False
-                mesh.texspace_location = (0.5, 0.5, 0.5)
-                mesh.texspace_size = (0.5, 0.5, 0.5)
             scene.collection.objects.link(obj)
             mat = np.concatenate([u.material for u in group])
-            plans.append((group, cuts, mesh, lat, obj, bool(np.any(np.asarray(emits)[mat]))))
+            plans.append((group, cuts, mesh, lat, obj, bool(emits[mat].any())))
         objs = [p[4] for p in plans]
         _bake_scene(scene, objs, [("DIFFUSE", ALBEDO, objs),
                                   ("EMIT", EMISSION, [p[4] for p in plans if p[5]])])
@@ -468,7 +563,7 @@ def evaluate(units: list, materials: list, emits: list, spacing: float,
         out.points = sum(len(p[3].bary) for p in plans)
         return out
     finally:
-        done = made_objects + made_meshes + ([scene] if scene is not None else [])
+        done = made_objects + made_meshes + made + ([scene] if scene is not None else [])
         if done:
             bpy.data.batch_remove(done)
 

@@ -241,9 +241,10 @@ def test_checker_floor_corners_follow_the_texture():
 
 
 def test_corner_albedo_is_cycles_diffuse_color_in_every_space():
-    """Object, Generated (the default of procedural textures, on a scaled and a mirrored
-    object), world positions, Object Info, images, vertex colours: the corner albedo is
-    Cycles' own Diffuse Color bake of that corner."""
+    """Object coordinates and normals, Generated ones (the default of procedural
+    textures, on a scaled and a mirrored object, and inside a node group), world
+    positions, Object Info, images, vertex colours: the corner albedo is Cycles' own
+    Diffuse Color bake of that corner."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
     sc.render.engine = "CYCLES"
@@ -265,6 +266,21 @@ def test_corner_albedo_is_cycles_diffuse_color_in_every_space():
                 src = nt.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
             nt.links.new(src, n.inputs["Vector"])
             nt.links.new(n.outputs["Color"], socket)
+        elif name == "grouped":  # a checker of Generated coordinates inside a group
+            g = bpy.data.node_groups.new("Checkered", "ShaderNodeTree")
+            g.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+            n = g.nodes.new("ShaderNodeTexChecker")
+            n.inputs["Scale"].default_value = 3.0
+            g.links.new(n.outputs["Color"], g.nodes.new("NodeGroupOutput").inputs[0])
+            node = nt.nodes.new("ShaderNodeGroup")
+            node.node_tree = g
+            nt.links.new(node.outputs[0], socket)
+        elif name == "normal":  # the object-space normal, mapped into [0, 1]
+            m = nt.nodes.new("ShaderNodeVectorMath")
+            m.operation = "MULTIPLY_ADD"
+            m.inputs[1].default_value = m.inputs[2].default_value = (0.5, 0.5, 0.5)
+            nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Normal"], m.inputs[0])
+            nt.links.new(m.outputs[0], socket)
         elif name == "info":
             nt.links.new(nt.nodes.new("ShaderNodeObjectInfo").outputs["Color"], socket)
             o.color = (0.2, 0.5, 0.7, 1)
@@ -281,7 +297,8 @@ def test_corner_albedo_is_cycles_diffuse_color_in_every_space():
     balls = [ball("checker", (0, 0, 0)), ball("checker2", (3, 0, 0), (1.5, 0.5, 1)),
              ball("checkerm", (6, 0, 0), (-1, 1, 1)), ball("object", (0, 3, 0), (1, 2, 1)),
              ball("info", (3, 3, 0)), ball("world", (6, 3, 0)), ball("image", (0, 6, 0)),
-             ball("vertex", (3, 6, 0)), ball("ramp", (6, 6, 0))]
+             ball("vertex", (3, 6, 0)), ball("ramp", (6, 6, 0)),
+             ball("grouped", (0, 9, 0), (1, 1, 2)), ball("normal", (3, 9, 0), (1, 2, 1))]
     ex = extract_visible()
     assert len(ex.targets) == len(balls)
     for t in ex.targets:
@@ -293,6 +310,9 @@ def test_corner_albedo_is_cycles_diffuse_color_in_every_space():
         # a checker's colour is undecided on a square's edge, where some vertices sit
         assert np.mean(err < 1e-3) > 0.9, (t.object_name, np.mean(err < 1e-3))
         assert np.ptp(ref) > 0.2 or t.object_name in ("info", "ramp"), t.object_name
+    # the copies that read those coordinates from attributes are gone again
+    assert not [m for m in bpy.data.materials if m.name not in {b.name for b in balls}]
+    assert [g.name for g in bpy.data.node_groups] == ["Checkered"]
 
 
 def snapshot():
@@ -343,7 +363,10 @@ def test_the_scene_is_left_as_it_was(fail, monkeypatch):
         assert ex.scene.corner_reflectance is not None and ex.scene.texture is not None
 
 
-def test_instances_of_a_mesh_share_one_evaluation():
+@pytest.mark.parametrize("duplicate", ["linked", "copied"])
+def test_copies_of_a_mesh_share_one_evaluation(duplicate):
+    # linked duplicates share a mesh; copies (Shift+D) have equal ones, which would lie
+    # on one another in object space: either way one plane is evaluated for four
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.context.scene.render.engine = "CYCLES"
     bpy.ops.mesh.primitive_plane_add(size=2.0)
@@ -353,7 +376,9 @@ def test_instances_of_a_mesh_share_one_evaluation():
     first.data.materials.append(mat)
     twins = [first]
     for i in range(1, 4):
-        o = first.copy()  # linked duplicates: one mesh
+        o = first.copy()
+        if duplicate == "copied":
+            o.data = first.data.copy()
         o.location = (3 * i, 0, 0)
         bpy.context.scene.collection.objects.link(o)
         twins.append(o)
