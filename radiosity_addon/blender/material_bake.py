@@ -427,8 +427,9 @@ def _cut(cuts: np.ndarray, flipped: np.ndarray, rng: np.random.Generator) -> _La
                     corner_vertex, inside)
 
 
-def _new_mesh(name: str, units: list, cuts: np.ndarray, materials: list, rng):
-    """The temporary mesh of a bucket's units: (mesh, lattice, row offsets of the units)."""
+def _new_mesh(name: str, units: list, cuts: np.ndarray, materials: list, rng, made: list):
+    """The temporary mesh of a bucket's units (into ``made`` as soon as it exists) and
+    its lattice."""
     import bpy
 
     corners = np.concatenate([u.corners for u in units])
@@ -437,6 +438,7 @@ def _new_mesh(name: str, units: list, cuts: np.ndarray, materials: list, rng):
     nv, nf = len(lat.bary), len(lat.faces)
     pos = np.einsum("vk,vkc->vc", lat.bary, corners[lat.tri])
     mesh = bpy.data.meshes.new(name)
+    made.append(mesh)
     mesh.vertices.add(nv)
     mesh.vertices.foreach_set("co", pos.astype(np.float32).ravel())
     mesh.loops.add(3 * nf)
@@ -544,8 +546,7 @@ def evaluate(units: list, materials: list, scans: list, spacing: float,
         for key, group in buckets.items():
             cuts = cuts_for(np.concatenate([u.world for u in group]), spacing)
             mesh, lat = _new_mesh(f"radiosity_materials_{len(plans)}", group, cuts,
-                                  baked, rng)
-            made_meshes.append(mesh)
+                                  baked, rng, made_meshes)
             obj = bpy.data.objects.new(mesh.name, mesh)
             made_objects.append(obj)
             first = group[0]

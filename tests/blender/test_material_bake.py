@@ -337,8 +337,10 @@ def snapshot():
     }
 
 
-@pytest.mark.parametrize("fail", [False, True])
+@pytest.mark.parametrize("fail", [None, "_bake_scene", "_interpolated_attributes"])
 def test_the_scene_is_left_as_it_was(fail, monkeypatch):
+    """Render engine, bake settings, selection, attributes, datablocks: as they were,
+    also where the evaluation fails in Cycles' bake or half-way through its mesh."""
     sc, floor, panel = panel_room("checker")
     sc.render.engine = "BLENDER_EEVEE_NEXT" if bpy.app.version < (5, 0) else "BLENDER_EEVEE"
     sc.render.bake.target = "IMAGE_TEXTURES"
@@ -350,7 +352,7 @@ def test_the_scene_is_left_as_it_was(fail, monkeypatch):
     if fail:
         def broken(*_args, **_kw):
             raise RuntimeError("no Cycles today")
-        monkeypatch.setattr(material_bake, "_bake_scene", broken)
+        monkeypatch.setattr(material_bake, fail, broken)
     before = snapshot()
     ex = extract_visible()
     after = snapshot()
@@ -403,3 +405,27 @@ def test_copies_of_a_mesh_share_one_evaluation(duplicate):
         np.testing.assert_array_equal(rho[t.triangles()], rho[ex.targets[0].triangles()])
     tex = ex.scene.texture
     assert (tex.cuts > 0).all() and len(tex.reflectance) == 4 * (tex.cuts[:2] ** 2).sum()
+
+
+_IN_REAL_BLENDER = """
+import pytest
+pytest.fixture = deco  # (the stub has marks only)
+import radiosity_addon
+import test_material_bake as T
+radiosity_addon.register()
+T.test_corner_albedo_is_cycles_diffuse_color_in_every_space()
+for kind in ("image", "checker"):
+    T.test_base_color_from_nodes_tints_the_floor_as_in_cycles(kind)
+T.test_emission_from_nodes_lights_the_floor_as_in_cycles("mix")
+T.test_the_scene_is_left_as_it_was(None, None)
+print("OK materials", flush=True)
+"""
+
+
+@pytest.mark.blender_binary
+def test_materials_are_evaluated_in_real_blender(real_blender, tmp_path):
+    """The Cycles of a real Blender program (not a bpy module) bakes in the temporary
+    scene as well."""
+    from in_real_blender import run_in_real_blender
+
+    assert "OK materials" in run_in_real_blender(real_blender, tmp_path, _IN_REAL_BLENDER)
