@@ -3,9 +3,10 @@
 A material that is not plain values (an image or procedural texture, Mix, Color Ramp or
 math nodes, vertex colours and other attributes, node groups) is evaluated by Cycles
 itself, so no node is interpreted here. Its triangles are copied into a temporary mesh,
-each cut into a lattice of sub-triangles (``core.mesh.lattice``) with one point drawn
-uniformly inside each; every attribute of the source is interpolated onto the corners
-and points, and Cycles bakes its Diffuse Color pass (the albedo its diffuse light is
+each cut into a lattice of sub-triangles (``core.mesh.lattice``, about 1/120 of the
+scene across) with one point drawn uniformly inside each (triangles smaller than that
+keep their corners alone); every attribute of the source is interpolated onto the
+corners and points, and Cycles bakes its Diffuse Color pass (the albedo its diffuse light is
 multiplied with: base colour × (1 − metallic) × (1 − transmission) under the specular
 layer, for a Principled BSDF) and its Emit pass (emitted radiance, strength included)
 into a point colour attribute, at one sample a point (a point's value has no noise: the
