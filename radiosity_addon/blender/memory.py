@@ -2,8 +2,8 @@
 
 A bake's peak is Blender's own memory plus what the solver adds, so the figure shown
 before a bake is what the process holds now plus the solver's estimate for the scene.
-Linux reads /proc; elsewhere the peak so far stands in for "now" (macOS reports it in
-bytes, Linux in KiB); without the ``resource`` module (Windows) both are unknown.
+Linux reads /proc; elsewhere the peak so far (``ru_maxrss``, in bytes on macOS) stands in
+for "now"; without the ``resource`` module (Windows) both are unknown.
 """
 
 from __future__ import annotations
@@ -18,7 +18,16 @@ except ImportError:  # Windows
 
 
 def peak_bytes() -> int | None:
-    """The most this process has held so far (resident), or None where unknown."""
+    """The most this process has held so far (resident), or None where unknown. Linux's
+    VmHWM, not ru_maxrss: that one keeps the parent's size across fork and exec, so a
+    bake started from a big process would report the parent's peak."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     if resource is None:
         return None
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

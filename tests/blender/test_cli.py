@@ -426,7 +426,7 @@ def test_json_stays_pure_when_blender_logs_at_import(blends, tmp_path):
         capture_output=True, text=True, timeout=TIMEOUT, env=env, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["ok"]
-    assert "OCIO" in proc.stderr  # the message went somewhere after all
+    assert "config.ocio" in proc.stderr  # the message went somewhere after all
 
 
 def test_memory_estimate_is_shown_first_and_matches_the_peak(tmp_path):
