@@ -8,8 +8,9 @@ sampling. After the second pass and each one after it, the new pass and the ones
 it are two estimates of the same light with as many rays each; their difference gives
 the standard error of the combined one (an overestimate: the slices are stratified
 against each other). A point stops once the error of its mesh neighbours, relative to
-their light, is below the threshold: pooled, as one pair of estimates is a poor judge of
-its own spread, and not its own, which would bias it (see ``still_noisy``). A point
+√(their light × the scene's mean light) as Cycles weighs its pixels, is below the
+threshold: pooled, as one pair of estimates is a poor judge of its own spread, and not
+its own, which would bias it (see ``still_noisy``). A point
 that never stops takes exactly the rays of a bake without adaptive sampling, so the
 threshold only ever takes rays from where they were not needed.
 """
@@ -19,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 MIN_ADAPTIVE = 32  # fewer rays than this per point are cast in one pass
-DARK = 0.1  # points darker than this × the mean light are judged against that level
+DARK = 0.1  # points darker than this × the mean light are judged as that bright
 
 
 def is_adaptive(gather_rays: int, light_samples: int, threshold: float) -> bool:
@@ -29,14 +30,17 @@ def is_adaptive(gather_rays: int, light_samples: int, threshold: float) -> bool:
 
 
 def relative_error(before: np.ndarray, new: np.ndarray, w_before: float, w_new: float,
-                   floor: float) -> np.ndarray:
-    """(m,) squared relative standard error of the weighted mean of two independent
-    estimates ``before`` and ``new`` (m,), weighted by their ray shares: a share w of the
-    rays has variance σ²/w, so E[(a − b)²] = σ²(1/w_a + 1/w_b), and the mean of both
-    has σ²/(w_a + w_b)."""
+                   floor: float, level: float | None = None) -> np.ndarray:
+    """(m,) squared standard error of the weighted mean of two independent estimates
+    ``before`` and ``new`` (m,), weighted by their ray shares (a share w of the rays has
+    variance σ²/w, so E[(a − b)²] = σ²(1/w_a + 1/w_b), and the mean of both has
+    σ²/(w_a + w_b)), relative to the point's light (at least ``floor``), or with
+    ``level`` (the scene's mean light) to √(light × level), as Cycles weighs its pixels:
+    a point brighter than the scene's mean is held to a smaller share of its light (its
+    error is what a bake's RMS error is made of), a darker one to a larger."""
     sigma2 = (before - new) ** 2 / (1.0 / w_before + 1.0 / w_new)
-    mean = (w_before * before + w_new * new) / (w_before + w_new)
-    return sigma2 / (w_before + w_new) / np.maximum(mean, floor) ** 2
+    mean = np.maximum((w_before * before + w_new * new) / (w_before + w_new), floor)
+    return sigma2 / (w_before + w_new) / (mean * (mean if level is None else level))
 
 
 def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,

@@ -213,7 +213,7 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
                     chunks.rng.integers(0, 2**62, size=n))
     direct, indirect, inv_d = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
     sky, share = np.zeros((n, 3)), np.zeros(n)
-    floor = 1e-30
+    floor = level = 1e-30
     active = np.ones(n, bool)
     spent = 0.0  # work done in earlier passes, in shares of a point's rays
     passes = len(bounds) - 1
@@ -233,11 +233,12 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
         spent += cost
         new = luminance(got[0] + got[1])
         if i == 0:
-            floor = max(DARK * float(new.mean()), 1e-30) if n else floor
+            level = max(float(new.mean()), 1e-30) if n else level
+            floor = DARK * level
         else:
             before = luminance(direct[idx] + indirect[idx]) / share[idx]
             err2 = np.zeros(n)
-            err2[idx] = relative_error(before, new, share[idx], w, floor)
+            err2[idx] = relative_error(before, new, share[idx], w, floor, level)
         direct[idx] += w * got[0]
         indirect[idx] += w * got[1]
         inv_d[idx] += w / np.maximum(got[2], 1e-12)

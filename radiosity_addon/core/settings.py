@@ -34,10 +34,11 @@ class BakeSettings:
     # final-gather rays per output point (indirect light). 1024, not 512: less noise in
     # the bounce light, and a better speed-up over Cycles at equal error
     gather_rays: int = 1024
-    # adaptive sampling: a point stops taking rays once the relative standard error of
-    # its light is below this (Light Samples and Gather Rays are then the most it takes);
-    # 0 = every point takes them all
-    noise_threshold: float = 0.01
+    # adaptive sampling: a point stops taking rays once the standard error of its light,
+    # relative to √(its light × the scene's mean), is below this (Light Samples and
+    # Gather Rays are then the most it takes); 0 = every point takes them all. 0.005,
+    # not 0.01: the Cornell box keeps its error (figures in bench/README.md)
+    noise_threshold: float = 0.005
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees
     # radians: corners whose shading normals differ by more keep separate values. 1°

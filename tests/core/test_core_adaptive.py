@@ -56,6 +56,12 @@ def test_error_estimate_matches_the_spread_of_two_estimates():
     b = truth + sigma * np.sqrt(2 / 3) * rng.standard_normal(200_000)
     assert np.mean(relative_error(a, b, 0.25, 0.75, 1e-9)) == pytest.approx(
         sigma**2 / 2 / truth**2, rel=0.02)
+    # against the scene's mean light: a point 4× brighter than it is held to half the
+    # share of its light (√4), one at the floor as if that bright
+    err2 = relative_error(a, b, 0.25, 0.75, 1e-9, level=truth / 4)
+    assert np.mean(err2) == pytest.approx(4 * sigma**2 / 2 / truth**2, rel=0.02)
+    dark = relative_error(a / 100, b / 100, 0.25, 0.75, truth / 10, level=truth)
+    assert np.mean(dark) == pytest.approx((sigma / 100) ** 2 / 2 / (truth**2 / 10), rel=0.02)
 
 
 def test_points_are_judged_by_their_neighbours_noise():
