@@ -497,6 +497,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ref-runs", type=int, default=0, help="Cycles runs in the reference")
     ap.add_argument("--ref-samples", type=int, default=0, help="spp of each reference run")
     ap.add_argument("--curve", default="", help="comma-separated spp of the Cycles curve")
+    ap.add_argument("--ours", default="", metavar="OPTIONS",
+                    help="bake options for our run, e.g. '--noise-threshold 0.02'")
     ap.add_argument("--repeats", type=int, default=1,
                     help="our bakes (times: the median; error: the first)")
     ap.add_argument("--cache", default=str(CACHE), help="scene and Cycles runs")
@@ -514,6 +516,7 @@ def main(argv=None) -> int:
     cfg = dict(QUICK if args.quick else FULL)
     cfg["ref_runs"] = args.ref_runs or cfg["ref_runs"]
     cfg["ref_samples"] = args.ref_samples or cfg["ref_samples"]
+    cfg["ours"] = cfg["ours"] + args.ours.split()
     if args.curve:
         cfg["curve"] = tuple(int(x) for x in args.curve.split(","))
     cache = Path(args.cache)
