@@ -42,7 +42,13 @@ def cycles_bake(obj, domain: str, name: str = "cycles", kind: str = "COMBINED",
         o.select_set(o == obj)
     bpy.context.view_layer.objects.active = obj
     extra = {} if pass_filter is None else {"pass_filter": set(pass_filter)}
-    assert bpy.ops.object.bake(type=kind, target="VERTEX_COLORS", **extra) == {"FINISHED"}
+    # Blender 5 denoises a Combined bake by default, which blurs corner values together
+    cy = bpy.context.scene.cycles
+    denoise, cy.use_denoising = cy.use_denoising, False
+    try:
+        assert bpy.ops.object.bake(type=kind, target="VERTEX_COLORS", **extra) == {"FINISHED"}
+    finally:
+        cy.use_denoising = denoise
     n = len(me.vertices if domain == "POINT" else me.loops)
     buf = np.empty(n * 4, dtype=np.float32)
     me.attributes[name].data.foreach_get("color", buf)
