@@ -26,6 +26,27 @@ def _render_enabled_objects(layer_collection, out: set[int]) -> None:
         _render_enabled_objects(child, out)
 
 
+def _plain_objects(layer_collection, out: set[int]) -> None:
+    """session_uids of objects reachable through collections none of which is a holdout
+    in the view layer (an object is a holdout only if every path to it is)."""
+    if layer_collection.exclude or layer_collection.holdout:
+        return
+    for obj in layer_collection.collection.objects:
+        out.add(obj.session_uid)
+    for child in layer_collection.children:
+        _plain_objects(child, out)
+
+
+def holdouts(view_layer, objects) -> list:
+    """The ``objects`` that render as holdouts (the object's Holdout, or a holdout
+    collection in the view layer). Cycles bakes such a surface black, while it still
+    casts shadows and bounces light: the bake leaves it out of the receivers only."""
+    plain: set[int] = set()
+    _plain_objects(view_layer.layer_collection, plain)
+    return [o for o in objects
+            if getattr(o, "is_holdout", False) or o.session_uid not in plain]
+
+
 def rendered_objects(view_layer) -> list:
     """Candidates a render of ``view_layer`` shows, hidden in the viewport or not: they
     cast shadows and bounce light in the bake as in Cycles, whoever receives it."""

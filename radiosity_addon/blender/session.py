@@ -817,6 +817,13 @@ class BakeSession:
         receivers = [o for o in scope.collect_objects(
             self.scene, self.view_layer, opts.scope, collection=opts.collection
         ) if not _is_copy(o)]
+        held = {o.session_uid for o in scope.holdouts(self.view_layer, receivers)}
+        for o in receivers:
+            if o.session_uid in held:
+                report.warn(self._notes, report.SKIPPED, o.name,
+                            f"{o.name}: a holdout, which renders (and Cycles bakes) black: "
+                            "it casts shadows and bounces light but is not baked")
+        receivers = [o for o in receivers if o.session_uid not in held]
         objects = [o for o in scope.rendered_objects(self.view_layer) if not _is_copy(o)]
         seen = {o.session_uid for o in objects}
         objects += [o for o in receivers if o.session_uid not in seen]

@@ -112,3 +112,28 @@ def test_hidden_in_the_viewport_still_casts_its_shadow(how):
     else:  # the same bake as with the roof shown, and as dark as Cycles has it
         np.testing.assert_array_equal(ours, shown)
         assert ours.max() < 0.05 * open_floor and cycles.max() < 0.05 * open_floor
+
+
+@pytest.mark.parametrize("how", ["object", "collection"])
+def test_a_holdout_casts_its_shadow_but_is_not_baked(how):
+    # Cycles renders a holdout as a hole and bakes it black, while it still shadows and
+    # lights the others: the bake leaves it out of the receivers, with a note
+    scene, floor, roof = roof_over_floor()
+    BakeSession.from_context(bpy.context).run()
+    shown = np.empty(len(floor.data.loops) * 4, np.float32)
+    floor.data.attributes[ATTR].data.foreach_get("color", shown)
+    scene, floor, roof = roof_over_floor()
+    if how == "object":
+        roof.is_holdout = True
+    else:
+        bpy.context.view_layer.layer_collection.children["Roofs"].holdout = True
+    assert cycles_bake(roof, "CORNER", name="cycles").max() == 0.0  # black in Cycles
+    roof.data.color_attributes.remove(roof.data.color_attributes["cycles"])
+    summary = BakeSession.from_context(bpy.context).run()
+    assert ATTR not in roof.data.color_attributes
+    assert any("holdout" in w.text and w.subject == "Roof" for w in summary.warnings)
+    ours = np.empty(len(floor.data.loops) * 4, np.float32)
+    floor.data.attributes[ATTR].data.foreach_get("color", ours)
+    np.testing.assert_array_equal(ours, shown)  # its shadow, as when it is baked too
+    cycles = cycles_bake(floor, "CORNER")[:, 0]
+    assert cycles.max() < 0.05 * 0.5 / math.pi * 3.0  # Cycles shadows the floor the same
