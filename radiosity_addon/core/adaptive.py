@@ -1,18 +1,18 @@
 """Adaptive sampling per output point: rays go where the estimate is still noisy (no bpy).
 
 A point is gathered in passes that take 1/16, 1/16, 1/8, 1/4 and 1/2 of its rays
-(``Tuning.adaptive_passes``), each
-pass a slice of the point's own stratified patterns (see strata.py), so that the passes
-a point takes together are one stratified set, as clean as a bake without adaptive
-sampling. After the second pass and each one after it, the new pass and the ones before
-it are two estimates of the same light with as many rays each; their difference gives
-the standard error of the combined one (an overestimate: the slices are stratified
-against each other). A point stops once the error of its mesh neighbours, relative to
-√(their light × the scene's mean light) as Cycles weighs its pixels, is below the
-threshold: pooled, as one pair of estimates is a poor judge of its own spread, and not
-its own, which would bias it (see ``still_noisy``). A point
-that never stops takes exactly the rays of a bake without adaptive sampling, so the
-threshold only ever takes rays from where they were not needed.
+(``Tuning.adaptive_passes``), each pass a slice of the point's own stratified patterns
+(see strata.py), so that the passes a point takes together are one stratified set, as
+clean as a bake without adaptive sampling. After the second pass and each one after it,
+the new pass and the ones before it are two estimates of the same light with as many
+rays each; their difference gives the standard error of the combined one (an
+overestimate: the slices are stratified against each other). A point stops once the
+error of its mesh neighbours, relative to √(their light × the scene's mean light) as
+Cycles weighs its pixels, is below the threshold: pooled, as one pair of estimates is a
+poor judge of its own spread, and not its own, which would bias it (see
+``still_noisy``). A point that never stops takes exactly the rays of a bake without
+adaptive sampling, so the threshold only ever takes rays from where they were not
+needed.
 """
 
 from __future__ import annotations
@@ -54,15 +54,14 @@ def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
     per cent on a dimly lit face, measured). The neighbours' rays are their own, so
     what a point found cannot decide whether it keeps it. A point with no active
     neighbour is judged by its own error."""
+    n = len(err2)
     own = np.where(active, err2, 0.0)
-    total = np.zeros(len(own))
-    count = np.zeros(len(own))
+    total = np.zeros(n)
+    count = np.zeros(n)
     if edges is not None and len(edges):
         both = active[edges[:, 0]] & active[edges[:, 1]]
         i, j = edges[both, 0], edges[both, 1]
-        np.add.at(total, i, own[j])
-        np.add.at(total, j, own[i])
-        np.add.at(count, i, 1.0)
-        np.add.at(count, j, 1.0)
+        total = np.bincount(i, own[j], n) + np.bincount(j, own[i], n)
+        count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
     judged = np.where(count > 0, total / np.maximum(count, 1.0), own)
     return active & (judged > threshold**2)

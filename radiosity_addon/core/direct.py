@@ -185,7 +185,7 @@ class DirectLight:
             sl = slice(s, s + chunk)
             # geometry from the point itself; only the shadow rays start off the surface
             p = points[sl]
-            st = strata.subset(np.arange(len(points))[sl]) if strata is not None else None
+            st = strata.subset(sl) if strata is not None else None
             if include_emitters and len(self.emitters):
                 out[sl] += self._emitters(p, normals[sl], geo_normals[sl], samples, rng,
                                           mis_gather, st)
@@ -204,7 +204,7 @@ class DirectLight:
         """All light sources at points ``p``: the one that gives a point the most light
         gets ``samples`` shadow rays there, each other one in proportion to what it gives
         next to that (rounded up to powers of two, at least one)."""
-        weight = np.stack([unshadowed(light, p, n) for light in self.lights], axis=1)
+        weight = self._unshadowed(p, n)
         share = weight / np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
         want = np.clip(np.ceil(samples * share), 1, samples)
         count = np.minimum(2 ** np.ceil(np.log2(want)).astype(np.int64), samples)
@@ -217,13 +217,16 @@ class DirectLight:
                                         li + 1)
         return out
 
+    def _unshadowed(self, p, n, coarse: bool = False) -> np.ndarray:
+        """(m, lights) what each light source would give points ``p`` unshadowed."""
+        return np.stack([unshadowed(light, p, n, coarse) for light in self.lights], axis=1)
+
     def _one_of(self, p, n, ng, samples, rng):
         """One light source per point, picked in proportion to what each would give it
         unshadowed (a tenth of the odds spread evenly, so that every light that reaches
         the point can be picked: unbiased), its light divided by the odds."""
         lights = len(self.lights)
-        weight = np.stack([unshadowed(light, p, n, coarse=True) for light in self.lights],
-                          axis=1)
+        weight = self._unshadowed(p, n, coarse=True)
         total = weight.sum(axis=1, keepdims=True)
         odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
                         1.0 / lights)

@@ -193,8 +193,7 @@ def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
     """(K, 2) mesh edges between the vertices ``at``, numbered by their place in it."""
     pos = np.full(n, -1)
     pos[at] = np.arange(len(at))
-    e = pos[np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])]
-    return np.unique(np.sort(e[(e >= 0).all(axis=1)], axis=1), axis=0)
+    return sample_edges(pos[tris], np.ones(len(tris), bool))
 
 
 def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done,
@@ -229,7 +228,7 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
             done(d / max(d + (1.0 - f) * cost + left, 1e-30))
 
         got = yield from _one_pass(gather, smp, idx, *full, chunks, report, int(1 / w),
-                                   strata.with_slice(bounds[i], bounds[i + 1], strata.key[idx]))
+                                   strata.subset(idx).with_slice(bounds[i], bounds[i + 1]))
         spent += cost
         new = luminance(got[0] + got[1])
         if i == 0:
@@ -261,7 +260,7 @@ def _one_pass(gather: FinalGather, smp: Samples, idx: np.ndarray, rays: int,
         at = idx[sl]
         got = gather.gather(
             smp.position[at], smp.normal[at], smp.geo_normal[at], rays, light_samples, rng,
-            strata.subset(np.arange(m)[sl]) if strata is not None else None,
+            strata.subset(sl) if strata is not None else None,
         )
         direct[sl], indirect[sl], hit[sl] = got.direct, got.indirect, got.hit_distance
         sky[sl] = got.sky

@@ -59,11 +59,11 @@ class Strata:
     key: np.ndarray
     tables: dict = field(default_factory=dict, compare=False)  # shared by all passes
 
-    def subset(self, index: np.ndarray) -> Strata:
+    def subset(self, index: np.ndarray | slice) -> Strata:
         return replace(self, key=self.key[index])
 
-    def with_slice(self, start: float, stop: float, key: np.ndarray) -> Strata:
-        return replace(self, start=start, stop=stop, key=key)
+    def with_slice(self, start: float, stop: float) -> Strata:
+        return replace(self, start=start, stop=stop)
 
     def patterns(self, count: int, npat: int, salt: int) -> tuple[np.ndarray, np.ndarray]:
         """(npat, k, 2) this pass's k points of each of ``npat`` patterns of ``count``,

@@ -37,7 +37,7 @@ def test_a_point_keeps_its_pattern_across_passes():
     key = np.arange(10) * 7919
     whole = Strata(5, 0.0, 1.0, key)
     uv, pick = whole.patterns(256, 16, 2)
-    parts = [whole.with_slice(a, b, key).patterns(256, 16, 2) for a, b in
+    parts = [whole.with_slice(a, b).patterns(256, 16, 2) for a, b in
              [(0, 1 / 16), (1 / 16, 1 / 8), (1 / 8, 1 / 4), (1 / 4, 1 / 2), (1 / 2, 1)]]
     assert all((p == pick).all() for _, p in parts)
     assert np.array_equal(np.concatenate([u for u, _ in parts], axis=1), uv)
