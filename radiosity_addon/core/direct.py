@@ -24,6 +24,8 @@ from .strata import Strata
 
 CHUNK_RAYS = 1 << 21  # points × samples evaluated at once (bounds the temporaries)
 LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
+# a light due less than 1/ROULETTE of a shadow ray gets one with ROULETTE × that chance
+ROULETTE = 8.0
 
 
 @dataclass
@@ -203,18 +205,28 @@ class DirectLight:
     def _shared(self, p, n, ng, samples, rng, strata=None):
         """All light sources at points ``p``: the one that gives a point the most light
         gets ``samples`` shadow rays there, each other one in proportion to what it gives
-        next to that (rounded up to powers of two, at least one)."""
+        next to that (rounded up to powers of two). One that would get less than
+        1/ROULETTE of a ray gets one with ROULETTE times that chance, its light divided by
+        the chance (Russian roulette: unbiased), so the lamps at the far end of a level
+        cost next to nothing; one that cannot reach the point at all (behind it, outside
+        a spot's cone) gets none."""
         weight = self._unshadowed(p, n)
-        share = weight / np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
-        want = np.clip(np.ceil(samples * share), 1, samples)
-        count = np.minimum(2 ** np.ceil(np.log2(want)).astype(np.int64), samples)
+        want = samples * weight / np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
+        count = np.minimum(2 ** np.ceil(np.log2(np.clip(np.ceil(want), 1, samples))).astype(
+            np.int64), samples)
+        chance = np.minimum(ROULETTE * want, 1.0)
+        dim = chance < 1.0
+        count[dim & (rng.random(want.shape) >= chance)] = 0
+        scale = np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
         out = np.zeros((len(p), 3))
         for li, light in enumerate(self.lights):
             for k in np.unique(count[:, li]):
+                if k == 0:
+                    continue
                 idx = np.flatnonzero(count[:, li] == k)
-                out[idx] += self._light(light, p[idx], n[idx], ng[idx], int(k), rng,
-                                        strata.subset(idx) if strata is not None else None,
-                                        li + 1)
+                e = self._light(light, p[idx], n[idx], ng[idx], int(k), rng,
+                                strata.subset(idx) if strata is not None else None, li + 1)
+                out[idx] += e * scale[idx, li][:, None]
         return out
 
     def _unshadowed(self, p, n, coarse: bool = False) -> np.ndarray:

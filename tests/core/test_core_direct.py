@@ -436,6 +436,52 @@ def test_many_lamps_share_the_shadow_rays_without_bias():
     assert abs(bias_shared - 1) < 0.01 and abs(bias_all - 1) < 0.01, got
 
 
+def test_lamps_that_cannot_reach_a_point_or_are_far_cost_next_to_nothing():
+    """One lamp over a floor, 40 under it (they cannot reach it) and 40 a kilometre away
+    (a ten-thousandth of its light each): the far ones take a shadow ray now and then,
+    their light scaled up by the odds, the ones below none; the light is the same."""
+    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.raycast import make_engine
+
+    sc = floor(size=2.0, cuts=8)
+    near = PointLight(np.array([0.0, 0.0, 1.0]), np.array([10.0, 10.0, 10.0]), radius=0.1)
+    below = [PointLight(np.array([x, 0.0, -1.0]), np.array([10.0, 10.0, 10.0]))
+             for x in np.linspace(-1, 1, 40)]
+    far = [PointLight(np.array([1000.0, y, 5.0]), np.array([2e5, 2e5, 2e5]))
+           for y in np.linspace(-50, 50, 40)]
+    corners = sc.vertices[sc.triangles]
+    counted = []
+
+    def engine():
+        eng = make_engine(corners, 1)
+        occluded = eng.occluded
+
+        def counting(origins, dirs, tfar):
+            counted.append(int(np.count_nonzero(tfar > 0)))
+            return occluded(origins, dirs, tfar)
+
+        eng.occluded = counting
+        return eng
+
+    empty = Emitters.from_elements(corners, np.tile([0.0, 0.0, 1.0], (len(corners), 1)),
+                                   np.ones(len(corners)), np.zeros((len(corners), 3)))
+    p = np.column_stack([np.linspace(-0.9, 0.9, 500), np.zeros(500), np.full(500, 1e-4)])
+    up = np.tile([0.0, 0.0, 1.0], (500, 1))
+    e = {}
+    for lights in ([near], [near, *below, *far]):
+        counted.clear()
+        dl = DirectLight(engine(), empty, lights, 1e-5)
+        e[len(lights)] = (np.mean([dl.irradiance(p, up, up, 64, np.random.default_rng(s))
+                                   for s in range(20)], axis=0), sum(counted) / 20)
+    (one, rays_one), (many, rays_many) = e[1], e[81]
+    d = np.array([x.position for x in far])[None] - p[:, None]  # (points, lamps, 3)
+    r = np.linalg.norm(d, axis=2)
+    far_light = (2e5 * d[..., 2] / r**3).sum(axis=1)  # I cos / r², 0.4 % of the near lamp's
+    assert rays_many < rays_one + 0.1 * 500 * 40, e  # not a ray per lamp per point
+    assert np.allclose(many[:, 0], one[:, 0], rtol=0.02), e
+    assert np.mean(many[:, 0] - one[:, 0]) == pytest.approx(far_light.mean(), rel=0.05)
+
+
 def test_one_light_per_point_is_unbiased():
     """Inside a gather (hits re-evaluated exactly) each point samples one light source,
     picked by what each would give it: on average the same light as sampling them all,
