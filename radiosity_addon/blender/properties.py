@@ -311,9 +311,9 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
     )
     pass_rays: BoolProperty(
         name="Rays",
-        description="The share of Light Samples and Gather Rays adaptive sampling spent at "
-        "each point (1 = all of them): shows where the bake worked hardest. Attribute "
-        "<Attribute>_Rays",
+        description="The share of Light Samples (red) and Gather Rays (green) adaptive "
+        "sampling spent at each point, and their mean (blue); 1 = all of them: shows where "
+        "the bake worked hardest. Attribute <Attribute>_Rays",
         default=False,
     )
     pass_ao: BoolProperty(

@@ -4,12 +4,14 @@ A point is gathered in passes that take 1/16, 1/16, 1/8, 1/4 and 1/2 of its rays
 (``Tuning.adaptive_passes``), each pass a slice of the point's own stratified patterns
 (see strata.py), so that the passes a point takes together are one stratified set, as
 clean as a bake without adaptive sampling. After the second pass and each one after it,
-the new pass and the ones before it are two estimates of the same light with as many
-rays each; their difference gives the standard error of the combined one (an
-overestimate: the slices are stratified against each other). A point stops once the
-error of its mesh neighbours, relative to √(their light × the scene's mean light) as
-Cycles weighs its pixels, is below the threshold: pooled, as one pair of estimates is a
-poor judge of its own spread, and not its own, which would bias it (see
+the new pass and the ones before it are two estimates of the same light; their
+difference gives the standard error of the combined one (an overestimate: the slices are
+stratified against each other). A point's shadow rays and its gather rays are two such
+estimates, and each stops on its own: in full sun the shadow rays agree at once while
+the bounce light is still noisy, in a penumbra the other way round. A part stops once
+the error of its mesh neighbours, relative to √(their light × the scene's mean light) as
+Cycles weighs its pixels, is below its share of the threshold: pooled, as one pair of
+estimates is a poor judge of its own spread, and not its own, which would bias it (see
 ``still_noisy``). A point that never stops takes exactly the rays of a bake without
 adaptive sampling, so the threshold only ever takes rays from where they were not
 needed.
@@ -21,6 +23,8 @@ import numpy as np
 
 MIN_ADAPTIVE = 32  # fewer rays than this per point are cast in one pass
 DARK = 0.1  # points darker than this × the mean light are judged as that bright
+# the share of a point's squared error allowed to its shadow rays (the rest is its gather's)
+LIGHT_ERROR_SHARE = 0.25
 
 
 def is_adaptive(gather_rays: int, light_samples: int, threshold: float) -> bool:
@@ -29,18 +33,21 @@ def is_adaptive(gather_rays: int, light_samples: int, threshold: float) -> bool:
     return threshold > 0 and max(gather_rays, light_samples) >= MIN_ADAPTIVE
 
 
-def relative_error(before: np.ndarray, new: np.ndarray, w_before: float, w_new: float,
-                   floor: float, level: float | None = None) -> np.ndarray:
+def pair_variance(before: np.ndarray, new: np.ndarray, w_before, w_new) -> np.ndarray:
     """(m,) squared standard error of the weighted mean of two independent estimates
-    ``before`` and ``new`` (m,), weighted by their ray shares (a share w of the rays has
-    variance σ²/w, so E[(a − b)²] = σ²(1/w_a + 1/w_b), and the mean of both has
-    σ²/(w_a + w_b)), relative to the point's light (at least ``floor``), or with
-    ``level`` (the scene's mean light) to √(light × level), as Cycles weighs its pixels:
-    a point brighter than the scene's mean is held to a smaller share of its light (its
-    error is what a bake's RMS error is made of), a darker one to a larger."""
+    ``before`` and ``new`` (m,) with ray shares ``w_before`` and ``w_new``: a share w of
+    the rays has variance σ²/w, so E[(a − b)²] = σ²(1/w_a + 1/w_b), and the mean of both
+    has σ²/(w_a + w_b)."""
     sigma2 = (before - new) ** 2 / (1.0 / w_before + 1.0 / w_new)
-    mean = np.maximum((w_before * before + w_new * new) / (w_before + w_new), floor)
-    return sigma2 / (w_before + w_new) / (mean * (mean if level is None else level))
+    return sigma2 / (w_before + w_new)
+
+
+def relative(variance: np.ndarray, light: np.ndarray, level: float) -> np.ndarray:
+    """(m,) a squared standard error relative to √(light × level), ``level`` the scene's
+    mean light, as Cycles weighs its pixels: a point brighter than the scene's mean is
+    held to a smaller share of its light (its error is what a bake's RMS error is made
+    of), a darker one to a larger; points darker than DARK × level count as that bright."""
+    return variance / (np.maximum(light, DARK * level) * level)
 
 
 def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,

@@ -14,16 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adaptive import DARK, is_adaptive, relative_error, still_noisy
+from .adaptive import LIGHT_ERROR_SHARE, is_adaptive, pair_variance, relative, still_noisy
 from .chunks import Chunks, Stage
 from .direct import DirectLight
 from .element_light import ElementLight, Elements
-from .gather import FinalGather, HitTable
+from .gather import FinalGather, Gathered, HitTable
 from .geometry import luminance
 from .gouraud import fill_hidden, vertex_average
 from .occlusion import ambient_occlusion
 from .prepare import Prepared
 from .raycast import RayEngine
+from .reuse import Neighbours
 from .samples import Samples, element_vertex_samples, sample_edges
 from .settings import BakeSettings
 from .smoothing import smooth_indirect
@@ -127,7 +128,7 @@ def final_gather(
     edges = sample_edges(prep.corner_sample, prep.valid)
     direct_l, indirect, hmean, sky, share = yield from _gather_at(
         gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f), edges,
-        tuning.adaptive_passes)
+        tuning.adaptive_passes, tuning.reuse)
     if st.smoothing_passes > 0:
         indirect = smooth_indirect(
             indirect,
@@ -151,8 +152,9 @@ def final_gather(
         "direct": at_corners(smp.reflectance * (direct_l + sky)),
         # (smoothing acts on all gathered light: what it leaves of the bounces)
         "indirect": at_corners(smp.reflectance * np.maximum(indirect - sky, 0.0)),
-        # where adaptive sampling sent the rays: each point's share of its full count
-        "rays": at_corners(np.repeat(share[:, None], 3, axis=1)),
+        # where adaptive sampling sent the rays: each point's share of its full count of
+        # shadow rays (red) and gather rays (green), and their mean (blue)
+        "rays": at_corners(np.column_stack([share, share.mean(axis=1)])),
     }
     if st.ao_distance > 0:
         ao = np.zeros(len(smp))
@@ -171,22 +173,26 @@ def final_gather(
         rays1 = rays_cast()
         ed, ei, _, _, _ = yield from _gather_at(
             gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f),
-            _subset_edges(mesh.tris, at, len(mesh.vertices)), tuning.adaptive_passes)
+            _subset_edges(mesh.tris, at, len(mesh.vertices)), tuning.adaptive_passes,
+            tuning.reuse)
         stats["element_gather_rays"] = rays_cast() - rays1
         stats["element_gather_points"] = len(at)
         ev_rad[at] = esmp.emission + esmp.reflectance * (ed + ei)
     return Output(corner, ev_rad, stats, passes)
 
 
-def _rays_per_point(rays: int, share: np.ndarray) -> dict:
-    """Rays per output point, mean (exact) and 95th percentile (from each point's share
-    of the passes: its shadow rays are not counted one by one)."""
-    if not len(share):
+def _rays_per_point(rays: int, shares: np.ndarray) -> dict:
+    """Rays per output point, mean (exact) and 95th percentile (from each point's shares
+    (n, 2) of its shadow and gather rays: its rays are not counted one by one); the mean
+    shares."""
+    if not len(shares):
         return {"rays_per_point_mean": 0.0, "rays_per_point_p95": 0.0}
-    mean = rays / len(share)
+    mean = rays / len(shares)
+    share = shares.mean(axis=1)
     return {"rays_per_point_mean": mean,
             "rays_per_point_p95": mean * float(np.quantile(share, 0.95) / share.mean()),
-            "gather_share": float(share.mean())}
+            "light_share": float(shares[:, 0].mean()),
+            "gather_share": float(shares[:, 1].mean())}
 
 
 def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
@@ -197,29 +203,40 @@ def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
 
 
 def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done,
-               edges: np.ndarray | None, bounds: tuple[float, ...]):
+               edges: np.ndarray | None, bounds: tuple[float, ...], reuse: float):
     """(direct, indirect, harmonic mean hit distance, sky part of indirect, each point's
-    share of its rays taken) at samples, in chunks, pass by pass where adaptive sampling
-    is on (see adaptive.py); ``edges`` join neighbouring samples."""
+    share of its shadow and gather rays taken (n, 2)) at samples, in chunks, pass by
+    pass where adaptive sampling is on (see adaptive.py); ``edges`` join neighbouring
+    samples, which pool what their gather rays bring where it is smooth (``reuse``, see
+    reuse.py)."""
     n = len(smp)
     full = (st.gather_rays, st.light_samples)
-    everyone = np.arange(n)
     if not is_adaptive(*full, st.noise_threshold):
-        got = yield from _one_pass(gather, smp, everyone, *full, chunks, done, 1, None)
-        return got + (np.ones(n),)
+        got = yield from _one_pass(gather, smp, np.arange(n), *full, chunks, done, 1, None)
+        one = np.ones(n)
+        near = Neighbours.within(smp.position, smp.normal, got.hit_distance, edges, reuse)
+        return (got.direct - got.emitted + near.pooled(got.emitted, one),
+                near.pooled(got.indirect, one), got.hit_distance, near.pooled(got.sky, one),
+                np.ones((n, 2)))
     # Give each point its patterns and turn for all of its passes
     strata = Strata(int(chunks.rng.integers(2**62)), 0.0, 0.0,
                     chunks.rng.integers(0, 2**62, size=n))
-    direct, indirect, inv_d = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-    sky, share = np.zeros((n, 3)), np.zeros(n)
-    floor = level = 1e-30
-    active = np.ones(n, bool)
-    spent = 0.0  # work done in earlier passes, in shares of a point's rays
+    # Keep two estimates per point, each with its share of its rays: the shadow rays'
+    # direct light ("lit") and what the gather rays bring ("got": bounces, sky, and the
+    # emitters they see); each part stops on its own error
+    lit_sum, seen_sum, got_sum, sky_sum = (np.zeros((n, 3)) for _ in range(4))
+    inv_d = np.zeros(n)
+    share_lit, share_got = np.zeros(n), np.zeros(n)
+    var_lit, var_got = np.zeros(n), np.zeros(n)  # squared standard errors
+    lit, bounced = np.ones(n, bool), np.ones(n, bool)
+    level = 1e-30
+    spent = 0.0  # work done in earlier passes, in shares of a point's rays (both parts)
     passes = len(bounds) - 1
     for i in range(passes):
-        idx = np.flatnonzero(active)
+        idx = np.flatnonzero(lit | bounced)
         w = bounds[i + 1] - bounds[i]
-        cost, left = w * len(idx), (1.0 - bounds[i + 1]) * len(idx)
+        parts = 0.5 * (lit[idx].sum() + bounced[idx].sum())
+        cost, left = w * parts, (1.0 - bounds[i + 1]) * parts
 
         def report(f, spent=spent, cost=cost, left=left):
             # done / (done + what is left if every active point takes every later pass):
@@ -228,43 +245,71 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
             done(d / max(d + (1.0 - f) * cost + left, 1e-30))
 
         got = yield from _one_pass(gather, smp, idx, *full, chunks, report, int(1 / w),
-                                   strata.subset(idx).with_slice(bounds[i], bounds[i + 1]))
+                                   strata.subset(idx).with_slice(bounds[i], bounds[i + 1]),
+                                   lit[idx], bounced[idx])
         spent += cost
-        new = luminance(got[0] + got[1])
+        a, b = lit[idx], bounced[idx]
+        ia, ib = idx[a], idx[b]
+        new_lit = got.direct[a] - got.emitted[a]
+        new_got = got.emitted[b] + got.indirect[b]
         if i == 0:
-            level = max(float(new.mean()), 1e-30) if n else level
-            floor = DARK * level
+            level = max(float(luminance(got.direct + got.indirect).mean()), 1e-30) if n else 1.0
         else:
-            before = luminance(direct[idx] + indirect[idx]) / share[idx]
-            err2 = np.zeros(n)
-            err2[idx] = relative_error(before, new, share[idx], w, floor, level)
-        direct[idx] += w * got[0]
-        indirect[idx] += w * got[1]
-        inv_d[idx] += w / np.maximum(got[2], 1e-12)
-        sky[idx] += w * got[3]
-        share[idx] += w
+            s = share_lit[ia]
+            var_lit[ia] = pair_variance(luminance(lit_sum[ia]) / s, luminance(new_lit), s, w)
+            s = share_got[ib]
+            var_got[ib] = pair_variance(luminance(seen_sum[ib] + got_sum[ib]) / s,
+                                        luminance(new_got), s, w)
+        lit_sum[ia] += w * new_lit
+        share_lit[ia] += w
+        seen_sum[ib] += w * got.emitted[b]
+        got_sum[ib] += w * got.indirect[b]
+        sky_sum[ib] += w * got.sky[b]
+        inv_d[ib] += w / np.maximum(got.hit_distance[b], 1e-12)
+        share_got[ib] += w
         if 0 < i < passes - 1:
-            active = still_noisy(err2, active, edges, st.noise_threshold)
-    return (direct / share[:, None], indirect / share[:, None], share / np.maximum(inv_d, 1e-12),
-            sky / share[:, None], share)
+            # Judge each point's light as it will be kept: its own direct light, what the
+            # gather rays brought pooled with its neighbours where that is smooth
+            near = Neighbours.within(smp.position, smp.normal,
+                                     share_got / np.maximum(inv_d, 1e-12), edges, reuse)
+            light = luminance(lit_sum) / share_lit + luminance(
+                near.pooled(seen_sum + got_sum, share_got))
+            lit = still_noisy(relative(var_lit, light, level), lit, edges,
+                              st.noise_threshold * np.sqrt(LIGHT_ERROR_SHARE))
+            bounced = still_noisy(
+                relative(near.pooled_variance(var_got, share_got), light, level), bounced,
+                edges, st.noise_threshold * np.sqrt(1.0 - LIGHT_ERROR_SHARE))
+    hmean = share_got / np.maximum(inv_d, 1e-12)
+    near = Neighbours.within(smp.position, smp.normal, hmean, edges, reuse)
+    direct = lit_sum / share_lit[:, None] + near.pooled(seen_sum, share_got)
+    return (direct, near.pooled(got_sum, share_got), hmean, near.pooled(sky_sum, share_got),
+            np.column_stack([share_lit, share_got]))
 
 
 def _one_pass(gather: FinalGather, smp: Samples, idx: np.ndarray, rays: int,
-              light_samples: int, chunks: Chunks, done, scale: int, strata: Strata | None):
-    """One pass of the gather at samples ``idx``: (direct, indirect, hit distance, sky)."""
+              light_samples: int, chunks: Chunks, done, scale: int, strata: Strata | None,
+              lit: np.ndarray | None = None, bounced: np.ndarray | None = None):
+    """One pass of the gather at samples ``idx`` (the ``lit`` of them casting shadow rays
+    and the ``bounced`` gather rays, default all): their ``Gathered``."""
     m = len(idx)
-    direct, indirect, hit = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
-    sky = np.zeros((m, 3))
+    parts = {k: np.zeros((m, 3)) for k in ("direct", "indirect", "sky", "emitted")}
+    hit = np.zeros(m)
+    lit = None if lit is None or lit.all() else lit
+    bounced = None if bounced is None or bounced.all() else bounced
 
     def work(sl: slice, rng: np.random.Generator) -> None:
         at = idx[sl]
         got = gather.gather(
             smp.position[at], smp.normal[at], smp.geo_normal[at], rays, light_samples, rng,
             strata.subset(sl) if strata is not None else None,
+            lit=None if lit is None else lit[sl],
+            bounced=None if bounced is None else bounced[sl],
         )
-        direct[sl], indirect[sl], hit[sl] = got.direct, got.indirect, got.hit_distance
-        sky[sl] = got.sky
+        for k, v in parts.items():
+            v[sl] = getattr(got, k)
+        hit[sl] = got.hit_distance
 
     # points per chunk grow as the pass's share of the rays shrinks: the same rays per chunk
     yield from chunks.run(m, min(512 * scale, 8192), work, done)
-    return direct, indirect, hit, sky
+    return Gathered(parts["direct"], parts["indirect"], hit, np.zeros((m, 0), np.int64),
+                    parts["sky"], parts["emitted"])

@@ -30,8 +30,8 @@ from .sampling import cosine_directions
 from .strata import Strata
 
 SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
-SHORT_HIT_SAMPLES = 8
-CONTACT_GATHER = 16  # rays of the one-bounce gather at hits on contact elements
+SHORT_HIT_SAMPLES = 2
+CONTACT_GATHER = 4  # rays of the one-bounce gather at hits on contact elements
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
 GATHER_PATTERNS = 32  # stratified direction patterns drawn per gather call
 
@@ -83,6 +83,7 @@ class Gathered:
     hit_distance: np.ndarray  # (m,) harmonic mean distance of the gather hits
     rows: np.ndarray  # (m, rays) HitTable row of what each gather ray hit
     sky: np.ndarray  # (m, 3) the part of ``indirect`` that is sky seen directly
+    emitted: np.ndarray  # (m, 3) the part of ``direct`` the gather rays found (MIS)
 
 
 @dataclass
@@ -133,23 +134,43 @@ class _Gather:
 
     def gather(
         self, p, n, ng, rays: int, light_samples: int, rng: np.random.Generator,
-        strata: Strata | None = None,
+        strata: Strata | None = None, lit: np.ndarray | None = None,
+        bounced: np.ndarray | None = None,
     ) -> Gathered:
         """Direct light and the gather at points ``p`` with shading normals ``n`` and
         surface normals ``ng``; ``strata``: this pass's slice of each point's own patterns
-        (adaptive sampling), of ``rays`` and ``light_samples`` in all."""
-        return self._parts(p, n, ng, rays, light_samples, rng, nested=False, strata=strata)
+        (adaptive sampling), of ``rays`` and ``light_samples`` in all. ``lit`` and
+        ``bounced`` (m,) bool: the points that cast shadow rays and gather rays (default
+        all); the others get 0 for that part."""
+        return self._parts(p, n, ng, rays, light_samples, rng, nested=False, strata=strata,
+                           lit=lit, bounced=bounced)
 
     def _parts(self, p, n, ng, rays, light_samples, rng, nested: bool,
-               strata: Strata | None = None) -> Gathered:
+               strata: Strata | None = None, lit: np.ndarray | None = None,
+               bounced: np.ndarray | None = None) -> Gathered:
         """``nested``: a gather from gather hits, which re-evaluates nothing it hits
         (and samples one light source per hit: the gather averages their noise)."""
-        e_direct = self.direct.irradiance(p, n, ng, light_samples, rng, mis_gather=rays,
-                                          strata=strata, one_light=nested)
-        indirect, emitted, inv_d, rows, sky = self._gather(p, n, ng, rays, light_samples, rng,
-                                                           nested, strata)
+        m = len(p)
+        e_direct = np.zeros((m, 3))
+        if lit is None or lit.any():
+            at = slice(None) if lit is None else lit
+            e_direct[at] = self.direct.irradiance(
+                p[at], n[at], ng[at], light_samples, rng, mis_gather=rays,
+                strata=None if strata is None else strata.subset(at), one_light=nested)
+        if bounced is None:
+            indirect, emitted, inv_d, rows, sky = self._gather(p, n, ng, rays, light_samples,
+                                                               rng, nested, strata)
+        else:
+            indirect, emitted, sky = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
+            inv_d, rows = np.zeros(m), np.zeros((m, 0), np.int64)
+            if bounced.any():
+                got = self._gather(p[bounced], n[bounced], ng[bounced], rays, light_samples,
+                                   rng, nested, None if strata is None else strata.subset(
+                                       bounced))
+                indirect[bounced], emitted[bounced], inv_d[bounced] = got[:3]
+                sky[bounced] = got[4]
         hit_distance = 1.0 / np.maximum(inv_d, 1e-12)
-        return Gathered(e_direct / np.pi + emitted, indirect, hit_distance, rows, sky)
+        return Gathered(e_direct / np.pi + emitted, indirect, hit_distance, rows, sky, emitted)
 
     def _exact(self, rays: _Rays, rng: np.random.Generator) -> list:
         """(rays, their radiance) where the interpolated value is replaced."""

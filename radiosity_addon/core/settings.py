@@ -75,7 +75,8 @@ class BakeResult:
     #   lamps, emitters and sky; "indirect": albedo × the light from other surfaces, so
     #   emission + direct + indirect = corner_radiance; "ao" (with ao_distance): the
     #   open share of the hemisphere, in all three channels; "rays": the share of Light
-    #   Samples and Gather Rays adaptive sampling spent there (1 = all of them)
+    #   Samples (R) and of Gather Rays (G) adaptive sampling spent there (1 = all of
+    #   them), and their mean (B)
     corner_passes: dict = field(default_factory=dict)
 
 

@@ -33,6 +33,9 @@ class Tuning:
     working_bytes: int = 128_000_000
     # adaptive sampling's passes, as slices of a point's rays (see adaptive.py)
     adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+    # neighbours pool their gathered indirect light within Ward's ε below this (reuse.py);
+    # 0 = each point keeps its own
+    reuse: float = 0.1
     # bright parts of an environment map taken out as sun lights, at most
     max_suns: int = 16
     # stages that can be switched off (for tests that show what each is for)

@@ -106,10 +106,12 @@ def test_rays_pass_shows_where_adaptive_sampling_spent_its_rays():
     p.pass_rays = True
     BakeSession.from_context(bpy.context).run()
     got = np.concatenate([values(o, f"{ATTR}_Rays") for o in (floor, wall)])
-    assert np.allclose(got, got[:, :1])  # one value, in all three channels
-    # every point took the probe (1/8), some all of their rays, most somewhere between
-    assert got.min() >= 1 / 8 - 1e-6 and got.max() == pytest.approx(1.0)
-    assert got.min() < got.max()
+    # shadow rays' share in red, gather rays' in green, their mean in blue
+    assert np.allclose(got[:, 2], got[:, :2].mean(axis=1), atol=1e-6)
+    # every point took the probe (1/8), and some went on (the rest of the rays being where
+    # the light is still noisy: not known beforehand)
+    assert got.min() >= 1 / 8 - 1e-6 and got[:, :2].max() >= 1 / 2 - 1e-6
+    assert got[:, 1].min() < got[:, 1].max()
     p.noise_threshold = 0.0  # off: every point takes every ray
     BakeSession.from_context(bpy.context).run()
     assert (values(floor, f"{ATTR}_Rays") == 1.0).all()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scenes import grid_quad
 
-from radiosity_addon.core.adaptive import relative_error, still_noisy
+from radiosity_addon.core.adaptive import pair_variance, relative, still_noisy
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput, SunLight
 from radiosity_addon.core.settings import BakeSettings
@@ -48,19 +48,18 @@ def test_error_estimate_matches_the_spread_of_two_estimates():
     rng = np.random.default_rng(0)
     truth, sigma = 2.0, 0.1  # σ of an estimate with half the rays
     a, b = truth + sigma * rng.standard_normal((2, 200_000))
-    err2 = relative_error(a, b, 0.5, 0.5, 1e-9)
     # the combined estimate (a + b) / 2 has variance σ² / 2
-    assert np.mean(err2) == pytest.approx(sigma**2 / 2 / truth**2, rel=0.02)
+    assert np.mean(pair_variance(a, b, 0.5, 0.5)) == pytest.approx(sigma**2 / 2, rel=0.02)
     # unequal shares: 1/4 of the rays before, 3/4 new (variance ∝ 1 / share)
     a = truth + sigma * np.sqrt(2) * rng.standard_normal(200_000)
     b = truth + sigma * np.sqrt(2 / 3) * rng.standard_normal(200_000)
-    assert np.mean(relative_error(a, b, 0.25, 0.75, 1e-9)) == pytest.approx(
-        sigma**2 / 2 / truth**2, rel=0.02)
+    var = pair_variance(a, b, 0.25, 0.75)
+    assert np.mean(var) == pytest.approx(sigma**2 / 2, rel=0.02)
     # against the scene's mean light: a point 4× brighter than it is held to half the
-    # share of its light (√4), one at the floor as if that bright
-    err2 = relative_error(a, b, 0.25, 0.75, 1e-9, level=truth / 4)
-    assert np.mean(err2) == pytest.approx(4 * sigma**2 / 2 / truth**2, rel=0.02)
-    dark = relative_error(a / 100, b / 100, 0.25, 0.75, truth / 10, level=truth)
+    # share of its light (√4), one below a tenth of it as if that bright
+    assert np.mean(relative(var, np.full(len(var), truth), truth / 4)) == pytest.approx(
+        4 * sigma**2 / 2 / truth**2, rel=0.02)
+    dark = relative(var / 100**2, np.full(len(var), truth / 100), truth)
     assert np.mean(dark) == pytest.approx((sigma / 100) ** 2 / 2 / (truth**2 / 10), rel=0.02)
 
 
@@ -139,12 +138,22 @@ def test_adaptive_sampling_spends_fewer_rays_for_the_noise_it_is_asked_for(shado
     # a threshold of 1 %: far fewer rays, and the error within it
     assert rays_on < 0.6 * rays_off, runs
     assert err_on < 0.01, runs
-    # a threshold below what all the rays reach: every point takes every pass, and its
-    # passes together are one stratified set, the very rays of a single pass
+    # a threshold below what all the rays reach: every point's gather takes every pass,
+    # and its passes together are one stratified set, the very rays of a single pass;
+    # only rays that all agreed (no variance at all: full sun, or nothing but sky in
+    # both of the first passes) stop early
     _, rays_low, low = runs[1e-9]
-    assert rays_low > 0.95 * rays_off, runs
-    one = bake(sc, replace(quick, noise_threshold=1e-9), tuning=Tuning(adaptive_passes=(0, 1)))
-    assert np.allclose(one.corner_radiance, low[0].corner_radiance, rtol=1e-6, atol=0)
+    assert rays_low > 0.8 * rays_off, runs
+    assert (low[0].corner_passes["rays"][: 2 * 32 * 32, :, 1] == 1).mean() > 0.99  # floor
+    # (each point's own rays: neighbours that stopped early would be pooled in)
+    own = replace(quick, noise_threshold=1e-9)
+    low = bake(sc, own, tuning=Tuning(reuse=0))
+    every = low.corner_passes["rays"][..., 1] == 1
+    one = bake(sc, own, tuning=Tuning(adaptive_passes=(0, 1), reuse=0))
+    assert np.allclose(one.corner_passes["indirect"][every],
+                       low.corner_passes["indirect"][every], rtol=1e-6, atol=0)
+    assert np.allclose(one.corner_radiance[every], low.corner_radiance[every], rtol=1e-5,
+                       atol=0)
     # no bias: the mean of the runs is the reference's light
     mean = np.mean([_corner_floor(sc, r) for r in got], axis=0)
     assert mean.mean() == pytest.approx(want.mean(), rel=0.005)
@@ -157,13 +166,20 @@ def test_adaptive_sampling_spends_fewer_rays_for_the_noise_it_is_asked_for(shado
 def test_the_rays_go_where_the_light_changes(shadowed):
     sc, dist, quick, ref = shadowed
     res = bake(sc, replace(quick, noise_threshold=0.01))
-    share = res.corner_passes["rays"][: 2 * 32 * 32, :, 0].reshape(-1)  # floor corners
+    rays = res.corner_passes["rays"][: 2 * 32 * 32].reshape(-1, 3)  # floor corners
+    share = rays[:, 2]
     sun = ref.corner_passes["direct"][: 2 * 32 * 32, :, 1].reshape(-1)
     sun = sun / sun.max()
     penumbra = (sun > 0.2) & (sun < 0.8)
     open_floor = (sun > 0.97) & (dist[sc.triangles[: 2 * 32 * 32]].reshape(-1) > 1.6)
-    assert share.max() == pytest.approx(1.0) and share.min() == pytest.approx(1 / 8)
-    assert share[penumbra].mean() > 2 * share[open_floor].mean()
+    assert rays[:, :2].max() == pytest.approx(1.0) and share.min() == pytest.approx(1 / 8)
+    assert share[penumbra].mean() > 1.5 * share[open_floor].mean()
+    # each part stops on its own noise: the gather, whose sky light is a small part of
+    # the floor's light, after the probe; the shadow rays go on longest in the penumbra
+    shadow, gather = rays[:, 0], rays[:, 1]
+    assert np.allclose(gather[open_floor | penumbra], 1 / 8)
+    assert shadow[penumbra].mean() > 1.5 * shadow[open_floor].mean()
+    assert np.allclose(share, (shadow + gather) / 2)
     # off, every point takes all of its rays
     off = bake(sc, replace(quick, noise_threshold=0))
     assert (off.corner_passes["rays"][: 2 * 32 * 32] == 1).all()
