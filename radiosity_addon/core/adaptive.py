@@ -22,6 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 MIN_ADAPTIVE = 32  # fewer rays than this per point are cast in one pass
+# a part (shadow rays, gather rays) with fewer rays than this takes all of them: its
+# first two passes would hold under 16, too few for their agreement to mean anything
+MIN_PART = 128
 DARK = 0.1  # points darker than this × the mean light are judged as that bright
 # the share of a point's squared error allowed to its shadow rays (the rest is its gather's)
 LIGHT_ERROR_SHARE = 0.25

@@ -14,7 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adaptive import LIGHT_ERROR_SHARE, is_adaptive, pair_variance, relative, still_noisy
+from .adaptive import (
+    LIGHT_ERROR_SHARE,
+    MIN_PART,
+    is_adaptive,
+    pair_variance,
+    relative,
+    still_noisy,
+)
 from .chunks import Chunks, Stage
 from .direct import DirectLight
 from .element_light import ElementLight, Elements
@@ -274,11 +281,13 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
                                      share_got / np.maximum(inv_d, 1e-12), edges, reuse)
             light = luminance(lit_sum) / share_lit + luminance(
                 near.pooled(seen_sum + got_sum, share_got))
-            lit = still_noisy(relative(var_lit, light, level), lit, edges,
-                              st.noise_threshold * np.sqrt(LIGHT_ERROR_SHARE))
-            bounced = still_noisy(
-                relative(near.pooled_variance(var_got, share_got), light, level), bounced,
-                edges, st.noise_threshold * np.sqrt(1.0 - LIGHT_ERROR_SHARE))
+            if st.light_samples >= MIN_PART:
+                lit = still_noisy(relative(var_lit, light, level), lit, edges,
+                                  st.noise_threshold * np.sqrt(LIGHT_ERROR_SHARE))
+            if st.gather_rays >= MIN_PART:
+                bounced = still_noisy(
+                    relative(near.pooled_variance(var_got, share_got), light, level),
+                    bounced, edges, st.noise_threshold * np.sqrt(1.0 - LIGHT_ERROR_SHARE))
     hmean = share_got / np.maximum(inv_d, 1e-12)
     near = Neighbours.within(smp.position, smp.normal, hmean, edges, reuse)
     direct = lit_sum / share_lit[:, None] + near.pooled(seen_sum, share_got)

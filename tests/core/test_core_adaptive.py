@@ -180,6 +180,11 @@ def test_the_rays_go_where_the_light_changes(shadowed):
     assert np.allclose(gather[open_floor | penumbra], 1 / 8)
     assert shadow[penumbra].mean() > 1.5 * shadow[open_floor].mean()
     assert np.allclose(share, (shadow + gather) / 2)
+    # a part with too few rays to judge by its first passes (under 16 in them) takes
+    # them all; the other still stops where it is clean
+    few = bake(sc, replace(quick, noise_threshold=0.01, light_samples=64))
+    rays = few.corner_passes["rays"][: 2 * 32 * 32].reshape(-1, 3)
+    assert (rays[:, 0] == 1).all() and rays[:, 1].min() == pytest.approx(1 / 8)
     # off, every point takes all of its rays
     off = bake(sc, replace(quick, noise_threshold=0))
     assert (off.corner_passes["rays"][: 2 * 32 * 32] == 1).all()
