@@ -222,19 +222,19 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
         got = yield from _one_pass(gather, smp, np.arange(n), *full, chunks, done, 1, None)
         one = np.ones(n)
         near = Neighbours.within(smp.position, smp.normal, got.hit_distance, edges, reuse)
-        return (got.direct - got.emitted + near.pooled(got.emitted, one),
-                near.pooled(got.indirect, one), got.hit_distance, near.pooled(got.sky, one),
-                np.ones((n, 2)))
+        return (got.direct, near.pooled(got.indirect, one), got.hit_distance,
+                near.pooled(got.sky, one), np.ones((n, 2)))
     # Give each point its patterns and turn for all of its passes
     strata = Strata(int(chunks.rng.integers(2**62)), 0.0, 0.0,
                     chunks.rng.integers(0, 2**62, size=n))
     # Keep two estimates per point, each with its share of its rays: the shadow rays'
-    # direct light ("lit") and what the gather rays bring ("got": bounces, sky, and the
-    # emitters they see); each part stops on its own error
+    # direct light ("lit") and what the gather rays bring ("got": the emitters they see,
+    # "seen", and bounces and sky); each part stops on its own error. Only the bounces
+    # and sky are pooled: the emitters seen are direct light, with its sharp changes
     lit_sum, seen_sum, got_sum, sky_sum = (np.zeros((n, 3)) for _ in range(4))
     inv_d = np.zeros(n)
     share_lit, share_got = np.zeros(n), np.zeros(n)
-    var_lit, var_got = np.zeros(n), np.zeros(n)  # squared standard errors
+    var_lit, var_seen, var_got = np.zeros(n), np.zeros(n), np.zeros(n)  # squared std. errors
     lit, bounced = np.ones(n, bool), np.ones(n, bool)
     level = 1e-30
     spent = 0.0  # work done in earlier passes, in shares of a point's rays (both parts)
@@ -258,15 +258,16 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
         a, b = lit[idx], bounced[idx]
         ia, ib = idx[a], idx[b]
         new_lit = got.direct[a] - got.emitted[a]
-        new_got = got.emitted[b] + got.indirect[b]
         if i == 0:
             level = max(float(luminance(got.direct + got.indirect).mean()), 1e-30) if n else 1.0
         else:
             s = share_lit[ia]
             var_lit[ia] = pair_variance(luminance(lit_sum[ia]) / s, luminance(new_lit), s, w)
             s = share_got[ib]
-            var_got[ib] = pair_variance(luminance(seen_sum[ib] + got_sum[ib]) / s,
-                                        luminance(new_got), s, w)
+            var_seen[ib] = pair_variance(luminance(seen_sum[ib]) / s,
+                                         luminance(got.emitted[b]), s, w)
+            var_got[ib] = pair_variance(luminance(got_sum[ib]) / s, luminance(got.indirect[b]),
+                                        s, w)
         lit_sum[ia] += w * new_lit
         share_lit[ia] += w
         seen_sum[ib] += w * got.emitted[b]
@@ -275,22 +276,23 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
         inv_d[ib] += w / np.maximum(got.hit_distance[b], 1e-12)
         share_got[ib] += w
         if 0 < i < passes - 1:
-            # Judge each point's light as it will be kept: its own direct light, what the
-            # gather rays brought pooled with its neighbours where that is smooth
+            # Judge each point's light as it will be kept: its own direct light, the
+            # bounces its gather rays brought pooled with its neighbours where smooth
             near = Neighbours.within(smp.position, smp.normal,
                                      share_got / np.maximum(inv_d, 1e-12), edges, reuse)
-            light = luminance(lit_sum) / share_lit + luminance(
-                near.pooled(seen_sum + got_sum, share_got))
+            light = luminance(lit_sum) / share_lit + luminance(seen_sum) / share_got + (
+                luminance(near.pooled(got_sum, share_got)))
             if st.light_samples >= MIN_PART:
                 lit = still_noisy(relative(var_lit, light, level), lit, edges,
                                   st.noise_threshold * np.sqrt(LIGHT_ERROR_SHARE))
             if st.gather_rays >= MIN_PART:
                 bounced = still_noisy(
-                    relative(near.pooled_variance(var_got, share_got), light, level),
+                    relative(var_seen + near.pooled_variance(var_got, share_got), light,
+                             level),
                     bounced, edges, st.noise_threshold * np.sqrt(1.0 - LIGHT_ERROR_SHARE))
     hmean = share_got / np.maximum(inv_d, 1e-12)
     near = Neighbours.within(smp.position, smp.normal, hmean, edges, reuse)
-    direct = lit_sum / share_lit[:, None] + near.pooled(seen_sum, share_got)
+    direct = lit_sum / share_lit[:, None] + seen_sum / share_got[:, None]
     return (direct, near.pooled(got_sum, share_got), hmean, near.pooled(sky_sum, share_got),
             np.column_stack([share_lit, share_got]))
 

@@ -8,7 +8,8 @@ each neighbour the weight 1 − ε / a (0 beyond ``a``): at a contact or in a co
 short and nothing is pooled; on an open wall of a dense mesh every neighbour is. Each
 estimate is weighed by its rays as well (its share of the full count), so the pool is
 the mean of all the rays it holds, the point's own rays counting fully. Direct light,
-with its sharp shadows, is never pooled.
+with its sharp shadows, is never pooled, also not the part of it the gather rays find
+(emitters they hit).
 """
 
 from __future__ import annotations
