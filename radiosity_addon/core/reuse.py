@@ -34,17 +34,19 @@ class Neighbours:
         return cls(z, z, np.zeros(0), n)
 
     @classmethod
-    def within(cls, position: np.ndarray, normal: np.ndarray, hit_distance: np.ndarray,
-               edges: np.ndarray | None, a: float) -> Neighbours:
+    def within(cls, position: np.ndarray, normal: np.ndarray | None,
+               hit_distance: np.ndarray, edges: np.ndarray | None, a: float) -> Neighbours:
         """The ``edges`` (K, 2) whose ends are within Ward's ε < ``a`` of each other, R
-        the smaller of their harmonic mean hit distances (``hit_distance`` (n,))."""
+        the smaller of their harmonic mean hit distances (``hit_distance`` (n,));
+        ``normal`` None: by distance alone."""
         n = len(position)
         if a <= 0 or edges is None or not len(edges):
             return cls.none(n)
         i, j = edges[:, 0], edges[:, 1]
         d = np.linalg.norm(position[i] - position[j], axis=1)
         r = np.maximum(np.minimum(hit_distance[i], hit_distance[j]), 1e-30)
-        turn = np.sqrt(np.clip(1.0 - np.einsum("ij,ij->i", normal[i], normal[j]), 0.0, None))
+        turn = 0.0 if normal is None else np.sqrt(
+            np.clip(1.0 - np.einsum("ij,ij->i", normal[i], normal[j]), 0.0, None))
         k = 1.0 - (d / r + turn) / a
         keep = k > 0
         return cls(i[keep], j[keep], k[keep], n)

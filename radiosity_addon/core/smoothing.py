@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .reuse import Neighbours
+
 
 def smooth_indirect(
     indirect: np.ndarray,  # (S, 3)
@@ -20,20 +22,11 @@ def smooth_indirect(
     neighbours share one value and their gathers can pool their rays; near contacts and
     corners the hit distance is short and nothing is averaged. Direct light, with its
     sharp shadows, is never smoothed."""
-    if passes <= 0 or len(edges) == 0:
+    near = Neighbours.within(position, None, hmean, edges, radius)
+    if passes <= 0 or not len(near.k):
         return indirect
-    a, b = edges[:, 0], edges[:, 1]
-    d = np.linalg.norm(position[a] - position[b], axis=1)
-    w = np.clip(1.0 - d / (radius * np.minimum(hmean[a], hmean[b])), 0.0, None)
-    keep = w > 0
-    a, b, w = a[keep], b[keep], w[keep]
-    s = len(indirect)
-    wsum = 1.0 + np.bincount(a, w, minlength=s) + np.bincount(b, w, minlength=s)
+    one = np.ones(len(indirect))
     out = indirect
     for _ in range(passes):
-        acc = out.copy()
-        for c in range(3):
-            acc[:, c] += np.bincount(a, w * out[b, c], minlength=s)
-            acc[:, c] += np.bincount(b, w * out[a, c], minlength=s)
-        out = acc / wsum[:, None]
+        out = near.pooled(out, one)
     return out
