@@ -23,6 +23,48 @@ def diffuse_material(rho, name: str = "Diffuse"):
     return mat
 
 
+def emission_material(name: str = "Light", strength: float = 10.0):
+    """A material that only emits white light of ``strength``."""
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 creates materials without nodes
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Color"].default_value = (1, 1, 1, 1)
+    em.inputs["Strength"].default_value = strength
+    nt.links.new(em.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def floor_and_wall(samples: int):
+    """Factory settings, Cycles on the CPU at ``samples`` with 16 bounces, a blue sky, and
+    a floor and a wall of different colours that light each other (2 m grids cut 6 × 6):
+    (scene, world, floor, wall)."""
+    import math
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = samples
+    sc.cycles.max_bounces = sc.cycles.diffuse_bounces = 16
+    world = bpy.data.worlds.new("World")
+    sc.world = world
+    if world.node_tree is None:  # Blender < 5 creates worlds without nodes
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.1, 0.2, 1)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0)
+    floor = bpy.context.object
+    floor.data.materials.append(diffuse_material((0.7, 0.5, 0.3)))
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0,
+                                    location=(0, 1, 1), rotation=(math.pi / 2, 0, 0))
+    wall = bpy.context.object
+    wall.data.materials.append(diffuse_material((0.3, 0.6, 0.4)))
+    return sc, world, floor, wall
+
+
 def extract_visible():
     """The core input for every visible object of the current view layer."""
     ctx = bpy.context

@@ -21,10 +21,10 @@ import pytest
 bpy = pytest.importorskip("bpy")
 bmesh = pytest.importorskip("bmesh")
 
+from blender_helpers import emission_material  # noqa: E402
 from test_operators import (  # noqa: E402  (shared scene helpers)
     ATTR,
     FAST,
-    _emission_material,
     assert_same_state,
     attr_data,
     floor_colors,
@@ -470,8 +470,8 @@ def test_material_edge_cases(capfd):
     noise_mat.node_tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
     linked = plane("Linked", (1.5, -1.5, 0.01), noise_mat)
     bright = plane("Bright", (0, 1.5, 0.01), _principled("TooBright", (1.5, 1.0, 2.0))[0])
-    neg = plane("Negative", (0, -1.5, 0.01), _emission_material("NegativeLight", -50.0))
-    nan = plane("NaNLight", (-1.5, 0, 0.01), _emission_material("NaNLight", float("nan")))
+    neg = plane("Negative", (0, -1.5, 0.01), emission_material("NegativeLight", -50.0))
+    nan = plane("NaNLight", (-1.5, 0, 0.01), emission_material("NaNLight", float("nan")))
 
     report = bake_ok(capfd)
     for needle in ("GroupMat", "NoiseMat", "TooBright", "clamped", "NegativeLight",
@@ -543,7 +543,7 @@ def test_nothing_casts_shadows_is_a_clear_message(how):
 
 def test_everything_emits():
     scene, floor, lamp = make_scene(include_world=False)
-    floor.data.materials[0] = _emission_material("Glow", 3.0)
+    floor.data.materials[0] = emission_material("Glow", 3.0)
     bake_ok()
     np.testing.assert_allclose(colors(floor), 3.0, rtol=1e-6)
     np.testing.assert_allclose(colors(lamp), 10.0, rtol=1e-6)
@@ -565,7 +565,7 @@ def test_a_single_object(kind):
         light.location = (0, 0, 1)
         bpy.context.scene.collection.objects.link(light)
     else:
-        obj.data.materials.append(_emission_material("Glow", 2.0))
+        obj.data.materials.append(emission_material("Glow", 2.0))
     bake_ok()
     c = colors(obj)
     assert np.isfinite(c).all()

@@ -16,7 +16,12 @@ from in_real_blender import run_in_real_blender
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import cycles_bake, diffuse_material, extract_visible  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    cycles_bake,
+    diffuse_material,
+    emission_material,
+    extract_visible,
+)
 
 from radiosity_addon.blender import lights  # noqa: E402
 from radiosity_addon.blender.node_trees import (  # noqa: E402
@@ -412,16 +417,7 @@ def _emissive_plane_over_receiver(facing_down: bool):
     bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0, 0, 1),
                                      rotation=(math.pi if facing_down else 0.0, 0, 0))
     emitter = bpy.context.active_object
-    mat = bpy.data.materials.new("Glow")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = 10.0
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    emitter.data.materials.append(mat)
+    emitter.data.materials.append(emission_material("Glow", 10.0))
     bpy.context.scene.cycles.samples = 2048  # a small mesh light is noisy in Cycles
     ex = _extract(plane)
     result = bake(ex.scene, BakeSettings(seed=1, light_samples=LIGHT_SAMPLES))

@@ -5,14 +5,12 @@ cancelled or failed bake leaves no layer behind."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import cycles_bake, diffuse_material  # noqa: E402
+from blender_helpers import cycles_bake, emission_material, floor_and_wall  # noqa: E402
 
 import radiosity_addon  # noqa: E402
 from radiosity_addon.blender import attributes, relight  # noqa: E402
@@ -31,45 +29,15 @@ def addon():
     radiosity_addon.unregister()
 
 
-def _emission_material(strength: float):
-    mat = bpy.data.materials.new("Glow")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = strength
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    return mat
-
-
 def room(groups: bool = True):
     """A floor and a wall lit by an area lamp (group Key), a glowing cube (Glow), a blue
     sky (Sky) and a point lamp whose group the view layer does not list (no group)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
-    sc.cycles.device = "CPU"
-    sc.cycles.samples = 1024  # a small mesh light is noisy in Cycles
-    sc.cycles.max_bounces = sc.cycles.diffuse_bounces = 16
-    world = bpy.data.worlds.new("World")
-    sc.world = world
-    if world.node_tree is None:  # Blender < 5 creates worlds without nodes
-        world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.1, 0.2, 1)
+    sc, world, floor, wall = floor_and_wall(samples=1024)  # a small mesh light is noisy
     world.lightgroup = "Sky"
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0)
-    floor = bpy.context.object
-    floor.data.materials.append(diffuse_material((0.7, 0.5, 0.3)))
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0,
-                                    location=(0, 1, 1), rotation=(math.pi / 2, 0, 0))
-    wall = bpy.context.object
-    wall.data.materials.append(diffuse_material((0.3, 0.6, 0.4)))
     # a closed emitter: Cycles' mesh emission is two-sided, the core's front-only
     bpy.ops.mesh.primitive_cube_add(size=0.3, location=(0.4, 0.4, 0.3))
     cube = bpy.context.object
-    cube.data.materials.append(_emission_material(8.0))
+    cube.data.materials.append(emission_material("Glow", 8.0))
     cube.lightgroup = "Glow"
     key = bpy.data.objects.new("Key", bpy.data.lights.new("Key", "AREA"))
     key.data.energy, key.data.size = 30.0, 0.5

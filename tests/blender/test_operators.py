@@ -11,6 +11,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from blender_helpers import emission_material  # noqa: E402
+
 import radiosity_addon  # noqa: E402
 from radiosity_addon.blender.properties import core_settings, set_core_settings  # noqa: E402
 from radiosity_addon.core.settings import BakeSettings  # noqa: E402
@@ -27,20 +29,6 @@ def addon():
     radiosity_addon.register()
     yield radiosity_addon
     radiosity_addon.unregister()
-
-
-def _emission_material(name="Light", strength=10.0):
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Color"].default_value = (1, 1, 1, 1)
-    em.inputs["Strength"].default_value = strength
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
-    return mat
 
 
 def _diffuse_material(name="Floor", color=(0.8, 0.8, 0.8)):
@@ -67,7 +55,7 @@ def make_scene(**settings):
     bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 1.5), rotation=(math.pi, 0, 0))
     lamp = bpy.context.object
     lamp.name = "Emitter"
-    lamp.data.materials.append(_emission_material())
+    lamp.data.materials.append(emission_material())
     for key, value in {**FAST, **settings}.items():
         setattr(scene.radiosity, key, value)
     bpy.ops.object.select_all(action="DESELECT")

@@ -4,14 +4,12 @@ Occlusion; and emission + Direct + Indirect = the bake."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import cycles_bake, diffuse_material  # noqa: E402
+from blender_helpers import cycles_bake, floor_and_wall  # noqa: E402
 
 import radiosity_addon  # noqa: E402
 from radiosity_addon.blender.session import BakeSession  # noqa: E402
@@ -29,25 +27,8 @@ def addon():
 def room():
     """A floor and a wall of different colours that light each other, an area light over
     them and a blue sky (sky light is direct light in Cycles' passes)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
-    sc.cycles.device = "CPU"
-    sc.cycles.samples = 512
-    sc.cycles.max_bounces = sc.cycles.diffuse_bounces = 16
-    world = bpy.data.worlds.new("World")
-    sc.world = world
-    if world.node_tree is None:  # Blender < 5 creates worlds without nodes
-        world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.1, 0.2, 1)
+    sc, world, floor, wall = floor_and_wall(samples=512)
     world.light_settings.distance = 0.8
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0)
-    floor = bpy.context.object
-    floor.data.materials.append(diffuse_material((0.7, 0.5, 0.3)))
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0,
-                                    location=(0, 1, 1), rotation=(math.pi / 2, 0, 0))
-    wall = bpy.context.object
-    wall.data.materials.append(diffuse_material((0.3, 0.6, 0.4)))
     lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "AREA"))
     lamp.data.energy, lamp.data.size = 30.0, 0.5
     lamp.location, lamp.rotation_euler = (0, -0.3, 1.2), (0.6, 0, 0)
