@@ -37,6 +37,7 @@ import numpy as np
 from ..core.geometry import uniform_barycentric
 from ..core.mesh import lattice
 from ..core.scene import Texture
+from .node_trees import all_nodes
 
 NONE, WORLD, OWN = "NONE", "WORLD", "OWN"  # what a material reads of where it is
 # attributes the temporary mesh carries for materials redirected to them
@@ -88,14 +89,6 @@ class MaterialScan:
         return self.space != WORLD
 
 
-def _nodes(tree, depth: int = 0):
-    for node in tree.nodes:
-        yield node
-        sub = getattr(node, "node_tree", None)
-        if sub is not None and depth < 16:
-            yield from _nodes(sub, depth + 1)
-
-
 def _linked(node, name: str) -> bool:
     sock = node.outputs.get(name)
     return sock is not None and sock.is_linked
@@ -121,7 +114,7 @@ def scan(material) -> MaterialScan:
     redirect: set = set()
     notes = []
     tree = material.node_tree
-    for node in _nodes(tree) if tree is not None else ():
+    for node in all_nodes(tree) if tree is not None else ():
         kind = node.bl_idname
         redirect |= _reads(node)
         if kind == "ShaderNodeTexCoord" and (

@@ -8,6 +8,16 @@ class Unsupported(Exception):
     """A node tree piece we cannot reduce to diffuse albedo + emission."""
 
 
+def all_nodes(tree, depth: int = 0):
+    """Every node of ``tree`` and, depth first, of the groups inside it (16 levels at
+    most: a group cannot contain itself, but a broken file might)."""
+    for node in tree.nodes:
+        yield node
+        sub = getattr(node, "node_tree", None)
+        if sub is not None and depth < 16:
+            yield from all_nodes(sub, depth + 1)
+
+
 def linked_from(socket):
     """The output socket feeding ``socket`` (through reroutes), or None if unlinked."""
     seen = 0

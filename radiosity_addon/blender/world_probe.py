@@ -26,6 +26,7 @@ import numpy as np
 from ..core.environment import EnvironmentMap, find_spots, spot_threshold, sun_of
 from ..core.geometry import luminance
 from ..core.scene import SunLight
+from .node_trees import all_nodes
 
 PROBE_SIZE = (512, 256)  # 0.7° a pixel: a sky is smooth once its suns are out
 PROBE_SAMPLES = 16
@@ -124,7 +125,7 @@ def finite_radiance(radiance: np.ndarray) -> np.ndarray:
 
 def _check_images(tree) -> None:
     """An image node without pixels renders Cycles' magenta: not the artist's light."""
-    for node in _all_nodes(tree):
+    for node in all_nodes(tree):
         if node.bl_idname in ("ShaderNodeTexEnvironment", "ShaderNodeTexImage"):
             img = node.image
             if img is None or 0 in tuple(img.size):
@@ -132,19 +133,11 @@ def _check_images(tree) -> None:
                 raise RuntimeError(f"'{node.name}' has {name} without pixels (missing file?)")
 
 
-def _all_nodes(tree, depth=0):
-    for node in tree.nodes:
-        yield node
-        sub = getattr(node, "node_tree", None)
-        if sub is not None and depth < 16:
-            yield from _all_nodes(sub, depth + 1)
-
-
 def _in_groups(tree, kind: str) -> bool:
     """Whether a node of type ``kind`` sits inside a group node of ``tree``."""
     return any(
         getattr(n, "node_tree", None) is not None
-        and any(m.bl_idname == kind for m in _all_nodes(n.node_tree))
+        and any(m.bl_idname == kind for m in all_nodes(n.node_tree))
         for n in tree.nodes
     )
 
