@@ -147,12 +147,12 @@ def test_adaptive_sampling_spends_fewer_rays_for_the_noise_it_is_asked_for(shado
     assert (low[0].corner_passes["rays"][: 2 * 32 * 32, :, 1] == 1).mean() > 0.99  # floor
     # (each point's own rays: neighbours that stopped early would be pooled in)
     own = replace(quick, noise_threshold=1e-9)
-    low = bake(sc, own, tuning=Tuning(reuse=0))
-    every = low.corner_passes["rays"][..., 1] == 1
+    unpooled = bake(sc, own, tuning=Tuning(reuse=0))
+    every = unpooled.corner_passes["rays"][..., 1] == 1
     one = bake(sc, own, tuning=Tuning(adaptive_passes=(0, 1), reuse=0))
     assert np.allclose(one.corner_passes["indirect"][every],
-                       low.corner_passes["indirect"][every], rtol=1e-6, atol=0)
-    assert np.allclose(one.corner_radiance[every], low.corner_radiance[every], rtol=1e-5,
+                       unpooled.corner_passes["indirect"][every], rtol=1e-6, atol=0)
+    assert np.allclose(one.corner_radiance[every], unpooled.corner_radiance[every], rtol=1e-5,
                        atol=0)
     # no bias: the mean of the runs is the reference's light
     mean = np.mean([_corner_floor(sc, r) for r in got], axis=0)
