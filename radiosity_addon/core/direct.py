@@ -5,8 +5,9 @@ weighted by the balance heuristic against a cosine-weighted gather of ``mis_gath
 rays (Veach 1995) so that neither small bright lights nor large dim ones are noisy.
 Light sources get a point's shadow rays in proportion to what each would give it
 unshadowed, the brightest all of them (at least one ray each, every estimate unbiased):
-a lamp behind the point or far away costs a ray, not ``samples`` of them, so many lamps
-cost about what one does.
+a lamp behind the point or far away costs a ray, not ``samples`` of them, and with a
+``LightGrid`` the far lamps of a level share a few rays as one group (light_grid.py), so
+many lamps cost about what the few close by do.
 Irradiance E is in W/m²; a Lambertian receiver reflects L = ρ E / π.
 """
 
@@ -17,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import luminance, normalize, orthonormal_frames, uniform_barycentric
+from .lamps import AreaTable, LampTable, row_patterns
+from .light_grid import FAR_SHARE, LightGrid
 from .raycast import RayEngine
 from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
@@ -109,60 +112,43 @@ def unshadowed(light, p: np.ndarray, n: np.ndarray, coarse: bool = False) -> np.
         cos = np.einsum("ij,j->i", n, d)  # (einsum: no BLAS threads for a product this thin)
         return luminance(np.asarray(light.irradiance, float)) * np.maximum(cos + spread, 0)
     if isinstance(light, AreaLight):
-        au, av = np.asarray(light.axis_u, float), np.asarray(light.axis_v, float)
-        c = np.asarray(light.center, float)
-        pts = [c] + ([] if coarse else
-                     [c + 0.5 * (su * light.size_u * au + sv * light.size_v * av)
-                      for su in (-1, 1) for sv in (-1, 1)])
-        area = light.size_u * light.size_v
-        nl = normalize(np.asarray(light.normal, float))
-        total = np.zeros(len(p))
-        for y in pts:  # the centre and the corners: a light close by is not a point
-            d = y - p
-            r2 = np.einsum("ij,ij->i", d, d)
-            r = np.sqrt(r2)
-            cos_r = np.maximum(np.einsum("ij,ij->i", d, n) / np.maximum(r, 1e-30), 0)
-            cos_l = np.maximum(-np.einsum("ij,j->i", d, nl) / np.maximum(r, 1e-30), 0)
-            total += cos_r * cos_l / np.maximum(r2, area)
-        return luminance(np.asarray(light.radiance, float)) * area * total / len(pts)
-    d = np.asarray(light.position, float) - p
-    r2 = np.einsum("ij,ij->i", d, d)
-    r = np.sqrt(r2)
-    w = d / np.maximum(r, 1e-30)[:, None]
-    cos = np.einsum("ij,ij->i", w, n)
-    if light.radius > 0:  # a sphere light is seen past the horizon by its radius
-        cos = cos + light.radius / np.maximum(r, light.radius)
-    e = luminance(np.asarray(light.intensity, float)) * np.maximum(cos, 0) / np.maximum(
-        r2, light.radius**2 + 1e-30)
-    if isinstance(light, SpotLight):
-        e = e * spot_factor(light, -w)
-    return e
+        return AreaTable.of([light]).unshadowed(np.zeros(len(p), np.int64), p, n, coarse)
+    return LampTable.of([light]).unshadowed(np.zeros(len(p), np.int64), p, n)
 
 
-def smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Shadow rays for lights ``want`` (m, k) rays each: the count rounded up to a power
+    of two (at most ``samples``), and the scale of its light; below 1/ROULETTE of a ray,
+    one with ROULETTE × ``want`` chance and the light divided by it; none for 0."""
+    count = np.minimum(2 ** np.ceil(np.log2(np.clip(np.ceil(want), 1, samples))).astype(
+        np.int64), samples)
+    chance = np.minimum(ROULETTE * want, 1.0)
+    dim = chance < 1.0
+    count[dim & (rng.random(want.shape) >= chance)] = 0
+    return count, np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
 
 
-def spot_factor(light: SpotLight, to_point: np.ndarray) -> np.ndarray:
-    """Cycles' spot cone: smoothstep over (cosθ - cos½angle) / ((1 - cos½angle)·blend)."""
-    cos_t = to_point @ normalize(np.asarray(light.direction, float))
-    smooth = (1.0 - light.cos_half_angle) * light.blend
-    if smooth <= 0:
-        return (cos_t > light.cos_half_angle).astype(float)
-    return smoothstep((cos_t - light.cos_half_angle) / smooth)
+def _per_point(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    """(m, 3) the sums of ``values`` (r, 3) by their point ``rows`` (r,)."""
+    return np.column_stack([np.bincount(rows, weights=values[:, c], minlength=m)
+                            for c in range(3)])
 
 
 class DirectLight:
     """Irradiance at points from emitting elements and light sources."""
 
     def __init__(self, engine: RayEngine, emitters: Emitters, lights: list, eps: float,
-                 share_samples: bool = True):
+                 share_samples: bool = True, grid: LightGrid | None = None):
         self.engine = engine
         self.emitters = emitters
         self.lights = lights
         self.eps = eps
         self.share_samples = share_samples  # False: every light gets ``samples`` rays
+        self.grid = grid  # where lamps are near and far (None: all are near everywhere)
+        self.table = LampTable.of(lights)
+        self.areas = AreaTable.of(lights)
+        self.sun = np.array([isinstance(x, SunLight) for x in lights], bool)
 
     def irradiance(
         self,
@@ -197,9 +183,8 @@ class DirectLight:
             if self.share_samples and len(self.lights) > 1:
                 out[sl] += self._shared(p, normals[sl], geo_normals[sl], samples, rng, st)
                 continue
-            for li, light in enumerate(self.lights):
-                out[sl] += self._light(light, p, normals[sl], geo_normals[sl], samples, rng,
-                                       st, li + 1)
+            for li in range(len(self.lights)):
+                out[sl] += self._light(li, p, normals[sl], geo_normals[sl], samples, rng, st)
         return out
 
     def _shared(self, p, n, ng, samples, rng, strata=None):
@@ -209,48 +194,131 @@ class DirectLight:
         1/ROULETTE of a ray gets one with ROULETTE times that chance, its light divided by
         the chance (Russian roulette: unbiased), so the lamps at the far end of a level
         cost next to nothing; one that cannot reach the point at all (behind it, outside
-        a spot's cone) gets none."""
-        weight = self._unshadowed(p, n)
-        want = samples * weight / np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
-        count = np.minimum(2 ** np.ceil(np.log2(np.clip(np.ceil(want), 1, samples))).astype(
-            np.int64), samples)
-        chance = np.minimum(ROULETTE * want, 1.0)
-        dim = chance < 1.0
-        count[dim & (rng.random(want.shape) >= chance)] = 0
-        scale = np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
+        a spot's cone) gets none. The grid's far lamps go as one group (``_far``)."""
+        cell, near, weight = self._weights(p, n)
+        brightest = weight.max(axis=1, keepdims=True)
+        want = samples * weight / np.maximum(brightest, 1e-300)
+        count, scale = _rays_for(want, samples, rng)
         out = np.zeros((len(p), 3))
-        for li, light in enumerate(self.lights):
+        for li in np.flatnonzero(self.sun):
             for k in np.unique(count[:, li]):
                 if k == 0:
                     continue
                 idx = np.flatnonzero(count[:, li] == k)
-                e = self._light(light, p[idx], n[idx], ng[idx], int(k), rng,
-                                strata.subset(idx) if strata is not None else None, li + 1)
+                e = self._light(li, p[idx], n[idx], ng[idx], int(k), rng,
+                                strata.subset(idx) if strata is not None else None)
                 out[idx] += e * scale[idx, li][:, None]
+        # the other lights that take k rays at a point: all in one call
+        for k in np.unique(count[:, ~self.sun]):
+            if k == 0:
+                continue
+            rows, which = np.nonzero((count == k) & ~self.sun)
+            e = self._each(which, p[rows], n[rows], ng[rows], int(k), rng,
+                           strata.subset(rows) if strata is not None else None)
+            out += _per_point(rows, e * scale[rows, which][:, None], len(p))
+        if cell is not None:
+            out += self._far(p, n, ng, samples, rng, cell, near, brightest[:, 0])
         return out
 
-    def _unshadowed(self, p, n, coarse: bool = False) -> np.ndarray:
-        """(m, lights) what each light source would give points ``p`` unshadowed."""
-        return np.stack([unshadowed(light, p, n, coarse) for light in self.lights], axis=1)
+    def _weights(self, p, n, coarse: bool = False, alone: bool = True):
+        """The grid cell of each point (m,), which lamps it looks at one by one
+        (lights, m) and what each of those would give it unshadowed (m, lights), 0 for
+        the others: its cell's near lamps; ``alone`` (the far group's estimate is not
+        averaged by a gather), all of them at a point where the far lamps could give
+        more than FAR_SHARE of what the brightest near one does, as there the group's
+        noise would show. Without a grid: (None, None, all of them)."""
+        if self.grid is None:
+            return None, None, self._unshadowed(p, n, coarse)
+        cell = self.grid.cell_of(p)
+        near = self.grid.near[:, cell]
+        weight = self._unshadowed(p, n, coarse, near)
+        if alone:
+            full = self.grid.far_facing(cell, n) > FAR_SHARE * weight.max(axis=1)
+            if full.any():
+                weight += self._unshadowed(p, n, coarse, ~near & full)
+                near = near | full
+        return cell, near, weight
+
+    def _far(self, p, n, ng, samples, rng, cell, near, brightest):
+        """The grid's far lamps at points ``p`` that look at some of them one by one
+        (``near``) as one light: its rays counted as for a lamp whose light is the
+        group's bound, each ray to one far lamp picked by its bound, its light divided
+        by the odds (unbiased)."""
+        m = len(p)
+        bound = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
+        out = np.zeros((m, 3))
+        if not (bound > 0).any():
+            return out
+        want = samples * bound / np.maximum(np.maximum(brightest, bound), 1e-300)
+        count, scale = _rays_for(want[:, None], samples, rng)
+        count, scale = count[:, 0], scale[:, 0]
+        ray_of = np.repeat(np.arange(m), count)  # each ray's point
+        if not len(ray_of):
+            return out
+        lamp, odds = self.grid.pick_far(cell[ray_of], rng.random(len(ray_of)))
+        weight = scale[ray_of] / (odds * count[ray_of])
+        return _per_point(ray_of, self._each(lamp, p[ray_of], n[ray_of], ng[ray_of], 1, rng)
+                          * weight[:, None], m)
+
+    def _each(self, which, p, n, ng, samples, rng, strata=None):
+        """(r, 3) irradiance at each point ``p`` from its own light ``which`` (r,)."""
+        out = np.zeros((len(p), 3))
+        kinds = ((self.table.point_like, self._lamps), (self.areas.area_light, self._panels))
+        for kind, cast in kinds:
+            at = np.flatnonzero(kind[which])
+            if len(at):
+                out[at] = cast(which[at], p[at], n[at], ng[at], samples, rng,
+                               strata.subset(at) if strata is not None else None)
+        for li in np.unique(which[self.sun[which]]):
+            at = np.flatnonzero(which == li)
+            out[at] = self._light(li, p[at], n[at], ng[at], samples, rng,
+                                  strata.subset(at) if strata is not None else None)
+        return out
+
+    def _unshadowed(self, p, n, coarse: bool = False, near=None) -> np.ndarray:
+        """(m, lights) what each light source would give points ``p`` unshadowed; with
+        ``near`` (lights, m), 0 where it is False (not looked at)."""
+        m, sun = len(p), self.sun
+        out = np.zeros((m, len(self.lights)))
+        pairs = np.repeat(~sun[:, None], m, axis=1) if near is None else near & ~sun[:, None]
+        which, rows = np.nonzero(pairs)  # the lights that are not suns: all at once
+        lamp = self.table.point_like[which]
+        out[rows[lamp], which[lamp]] = self.table.unshadowed(which[lamp], p[rows[lamp]],
+                                                            n[rows[lamp]])
+        out[rows[~lamp], which[~lamp]] = self.areas.unshadowed(which[~lamp], p[rows[~lamp]],
+                                                              n[rows[~lamp]], coarse)
+        for li in np.flatnonzero(sun):
+            out[:, li] = unshadowed(self.lights[li], p, n, coarse)
+        return out
 
     def _one_of(self, p, n, ng, samples, rng):
         """One light source per point, picked in proportion to what each would give it
         unshadowed (a tenth of the odds spread evenly, so that every light that reaches
-        the point can be picked: unbiased), its light divided by the odds."""
-        lights = len(self.lights)
-        weight = self._unshadowed(p, n, coarse=True)
+        the point can be picked: unbiased), its light divided by the odds. The grid's
+        far lamps are one more choice, with their bound for weight; picked, it picks
+        one of them by its bound."""
+        m, lights = len(p), len(self.lights)
+        cell, near, weight = self._weights(p, n, coarse=True, alone=False)
+        if cell is None:
+            choice = np.ones((m, lights), bool)
+        else:
+            far = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
+            weight = np.column_stack([weight, far])
+            choice = np.column_stack([near.T, far > 0])
         total = weight.sum(axis=1, keepdims=True)
-        odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
-                        1.0 / lights)
-        pick = np.minimum((np.cumsum(odds, axis=1) < rng.random(len(p))[:, None]).sum(axis=1),
-                          lights - 1)
-        out = np.zeros((len(p), 3))
-        for li, light in enumerate(self.lights):
-            idx = np.flatnonzero(pick == li)
-            if len(idx):
-                e = self._light(light, p[idx], n[idx], ng[idx], samples, rng, None, li + 1)
-                out[idx] = e / odds[idx, li][:, None]
-        return out
+        even = 1.0 / np.maximum(choice.sum(axis=1, keepdims=True), 1)
+        odds = np.where(choice, np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300)
+                                         + 0.1 * even, even), 0.0)
+        last = choice.shape[1] - 1 - np.argmax(choice[:, ::-1], axis=1)
+        pick = np.minimum((np.cumsum(odds, axis=1) < rng.random(m)[:, None]).sum(axis=1),
+                          last)
+        chosen = odds[np.arange(m), pick]
+        if cell is not None:
+            grouped = np.flatnonzero(pick == lights)
+            lamp, lamp_odds = self.grid.pick_far(cell[grouped], rng.random(len(grouped)))
+            pick[grouped] = lamp
+            chosen[grouped] *= lamp_odds
+        return self._each(pick, p, n, ng, samples, rng) / chosen[:, None]
 
     # -- emitting geometry -------------------------------------------------------------
     def _emitters(self, p, n, ng, samples, rng, mis_gather, strata=None):
@@ -344,38 +412,49 @@ class DirectLight:
         start = _offset_origin(p, ng, self.eps).astype(np.float32)
         return self.engine.occluded(np.take(start, idx // k, axis=0), w, tfar)
 
-    def _light(self, light, p, n, ng, samples, rng, strata=None, salt=1):
-        m = len(p)
+    def _light(self, li, p, n, ng, samples, rng, strata=None):
+        """(m, 3) irradiance at points ``p`` from light ``li``, ``samples`` rays each."""
+        light, salt = self.lights[li], li + 1
         if isinstance(light, SunLight):
             return self._sun(light, p, n, ng, samples, rng, strata, salt)
         if isinstance(light, AreaLight):
-            return self._area(light, p, n, ng, samples, rng, strata, salt)
+            return self._panels(np.full(len(p), li), p, n, ng, samples, rng, strata)
         if not isinstance(light, (PointLight, SpotLight)):
             raise TypeError(f"unknown light {type(light).__name__}")
+        return self._lamps(np.full(len(p), li), p, n, ng, samples, rng, strata)
+
+    def _lamps(self, which, p, n, ng, samples, rng, strata=None):
+        """(r, 3) irradiance at each point ``p`` from its point or spot light ``which``
+        (r,): one ray to a point light, ``samples`` / 4 to a sphere light's disk."""
+        out = np.zeros((len(p), 3))
+        sphere = self.table.radius[which] > 0
+        rays = max(1, samples // 4)
+        for part in (np.flatnonzero(~sphere), np.flatnonzero(sphere)):
+            step = max(1, CHUNK_RAYS // rays)  # bounds the temporaries, as elsewhere
+            for s in range(0, len(part), step):
+                at = part[s:s + step]
+                out[at] = self._lamp_rays(which[at], p[at], n[at], ng[at], samples, rng,
+                                          strata.subset(at) if strata is not None else None)
+        return out
+
+    def _lamp_rays(self, which, p, n, ng, samples, rng, strata):
         f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
-        vec = (np.asarray(light.position, float) - p).astype(f32)[:, None, :]  # to the centre
-        if light.radius > 0:
-            # points on the light's disk facing each receiver (Cycles' sphere light), from
-            # a few stratified sets per call: one frame per point, none per ray
-            count = max(1, samples // 4)
-            t, s = orthonormal_frames(normalize(vec[:, 0].astype(float)))
-            uv, pick = _patterns(count, m, rng, strata, salt)
-            rad = light.radius * np.sqrt(uv[..., 0])
-            ang = 2 * np.pi * uv[..., 1]
-            disk = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
-            dk = np.take(disk.astype(f32), pick, axis=0)  # (m, count, 2)
-            t, s = t.astype(f32)[:, None], s.astype(f32)[:, None]
-            vec = vec + (dk[..., 0:1] * t + dk[..., 1:2] * s)
+        table = self.table
+
+        def patterns(count):
+            return row_patterns(count, rng, strata, which + 1, LIGHT_PATTERNS, stratified_2d)
+
+        vec = table.offsets(which, p, samples, patterns)
         dist = np.sqrt(np.einsum("mkj,mkj->mk", vec, vec))
         w = vec / np.maximum(dist, f32(1e-30))[..., None]
         cos_r, cos_g = _cosines(w, n, ng)
         ok = (cos_r > 0) & (cos_g > 0) & (dist > self.eps)
         e = np.where(ok, cos_r / np.maximum(dist * dist, f32(1e-30)), f32(0))
-        if isinstance(light, SpotLight):
-            e = e * spot_factor(light, -w)
+        if table.spot[which].any():
+            e = e * table.cone(which, -w)
             ok &= e > 0
         e = e * self._shadow(p, ng, w, dist, ok)
-        return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.intensity, float)
+        return e.mean(axis=1, dtype=float)[:, None] * table.intensity[which]
 
     def _sun(self, light, p, n, ng, samples, rng, strata=None, salt=1):
         m = len(p)
@@ -400,29 +479,31 @@ class DirectLight:
         e = np.where(self._shadow(p, ng, w, far, ok), cos_r, f32(0))
         return e.mean(axis=1, dtype=float)[:, None] * np.asarray(light.irradiance, float)
 
-    def _area(self, light: AreaLight, p, n, ng, samples, rng, strata=None, salt=1):
-        m = len(p)
-        uv, pick = _patterns(samples, m, rng, strata, salt)  # points on the light, per call
-        au = np.asarray(light.axis_u, float)
-        av = np.asarray(light.axis_v, float)
-        if light.shape == "DISK":
-            r = np.sqrt(uv[..., 0]) * 0.5
-            a = 2 * np.pi * uv[..., 1]
-            x, y = r * np.cos(a) * light.size_u, r * np.sin(a) * light.size_v
-            area = np.pi * 0.25 * light.size_u * light.size_v
-        else:
-            x = (uv[..., 0] - 0.5) * light.size_u
-            y = (uv[..., 1] - 0.5) * light.size_v
-            area = light.size_u * light.size_v
+    def _panels(self, which, p, n, ng, samples, rng, strata=None):
+        """(r, 3) irradiance at each point ``p`` from its area light ``which`` (r,),
+        ``samples`` rays each, stratified over the light."""
+        out = np.zeros((len(p), 3))
+        step = max(1, CHUNK_RAYS // max(samples, 1))
+        for s in range(0, len(p), step):
+            at = slice(s, s + step)
+            out[at] = self._panel_rays(which[at], p[at], n[at], ng[at], samples, rng,
+                                       strata.subset(at) if strata is not None else None)
+        return out
+
+    def _panel_rays(self, which, p, n, ng, samples, rng, strata):
+        table = self.areas
+        uv, pick = row_patterns(samples, rng, strata, which + 1, LIGHT_PATTERNS,
+                                stratified_2d)
         f32 = np.float32  # as for emitters: half the bytes, and rays are float32 anyway
-        y_pts = np.asarray(light.center, float) + x[..., None] * au + y[..., None] * av
-        d = np.take(y_pts.astype(f32), pick, axis=0) - p.astype(f32)[:, None]  # (m, S, 3)
+        y = table.points(which, np.take(uv, pick, axis=0))
+        d = (y - p[:, None]).astype(f32)  # (r, S, 3)
         r2 = np.einsum("msj,msj->ms", d, d)
         dist = np.sqrt(r2)
         w = d / np.maximum(dist, f32(1e-30))[..., None]
         cos_r, cos_g = _cosines(w, n, ng)
-        cos_l = -np.matmul(w, normalize(np.asarray(light.normal, float)).astype(f32))
+        cos_l = -np.matmul(w, table.normal[which].astype(f32)[:, :, None])[..., 0]
         ok = (cos_r > 0) & (cos_g > 0) & (cos_l > 0) & (dist > self.eps)
         g = np.where(ok, cos_r * cos_l / np.maximum(r2, f32(1e-30)), f32(0))
         g = g * self._shadow(p, ng, w, dist, ok)
-        return g.mean(axis=1, dtype=float)[:, None] * area * np.asarray(light.radiance, float)
+        return g.mean(axis=1, dtype=float)[:, None] * (
+            table.area(which)[:, None] * table.radiance[which])

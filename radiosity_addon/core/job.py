@@ -22,6 +22,7 @@ from .errors import BakeCancelled
 from .final_gather import final_gather
 from .gather import SkyGather
 from .gouraud import vertex_average
+from .light_grid import LightGrid
 from .mesh import build_elements
 from .prepare import Prepared, normalised, prepare, validate
 from .raycast import RayEngine, make_engine
@@ -220,7 +221,8 @@ class BakeJob:
         )
         emitters = Emitters.from_elements(mesh.corners, mesh.normal, mesh.area, el.emission)
         direct = DirectLight(self.occluder, emitters, prep.scene.lights, tu.ray_offset,
-                             share_samples=tu.share_light_samples)
+                             share_samples=tu.share_light_samples,
+                             grid=LightGrid.of(prep.scene.lights, mesh.vertices))
         self._sample_vertex = match_vertices(mesh, prep.samples.group,
                                              prep.samples.vertex_position)
         self.stats.update(

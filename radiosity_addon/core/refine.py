@@ -9,6 +9,7 @@ import numpy as np
 from .chunks import Chunks, Stage
 from .direct import DirectLight, Emitters
 from .geometry import luminance
+from .light_grid import LightGrid
 from .mesh import ElementMesh, split
 from .prepare import Prepared
 from .raycast import RayEngine
@@ -53,6 +54,7 @@ def refine_pass(
         prep.scene.lights,
         tuning.ray_offset,
         share_samples=tuning.share_light_samples,
+        grid=LightGrid.of(prep.scene.lights, mesh.vertices),
     )
     smp = element_vertex_samples(mesh, rho, emit, tuning.sample_nudge)
     # A texture's albedo changes from element to element: it is the light's jumps that

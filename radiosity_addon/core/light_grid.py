@@ -1,0 +1,171 @@
+"""Which light sources matter where: a grid over the scene with, per cell, the lamps
+that must be looked at one by one and the far ones that share a few rays (no bpy).
+
+A lamp's light falls off as 1/d², so at the far end of a level it is a sliver of what
+the lamps close by give. Per cell, each lamp gets a bound of what it could give there
+(its intensity over the squared distance to the cell); the lamps whose bounds together
+are at most FAR_SHARE of the cell's total are its far lamps. A point estimates the near
+lamps one by one and the far ones as one group, each of its rays to that group picking
+one lamp in proportion to its bound (Conty & Kulla 2018 do the same with a tree). The
+bound only steers the rays: every lamp that can reach a point keeps a nonzero chance,
+so the estimate stays unbiased whether the bound is tight or not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import luminance, normalize
+from .scene import AreaLight, SpotLight, SunLight
+
+CELLS = 32  # cells along the scene's longest side
+FAR_SHARE = 1.0 / 16.0  # at most this share of a cell's total bound goes to the far group
+CLOSE = 0.1  # the nearest a lamp counts as, in cell sides
+
+
+@dataclass(frozen=True)
+class LightGrid:
+    lo: np.ndarray  # (3,) the grid's corner
+    cell: float  # its cells' side
+    shape: tuple[int, int, int]
+    near: np.ndarray  # (lights, cells) bool: looked at one by one in that cell
+    far_bound: np.ndarray  # (cells,) what the far lamps could give there together
+    # (cells × lights,) the cumulative odds of picking each far lamp, row by row, each
+    # row offset by its cell: every row runs from 0 to 1, so they are one increasing
+    # sequence, searched for all points at once
+    far_cdf: np.ndarray
+    far_odds: np.ndarray  # (cells, lights) the odds of picking each (0 if near)
+    far_sides: np.ndarray  # (cells, 6) the far bound split by direction (``facing``)
+
+    @classmethod
+    def of(cls, lights: list, vertices: np.ndarray) -> LightGrid | None:
+        """The grid over ``vertices``' bounds, or None where it cannot help (fewer than
+        two lamps that are not suns: every light is then looked at everywhere)."""
+        local = [x for x in lights if not isinstance(x, SunLight)]
+        if len(local) < 2 or not len(vertices):
+            return None
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        side = max(float((hi - lo).max()), 1e-9) / CELLS
+        shape = tuple(int(k) for k in np.maximum(np.ceil((hi - lo) / side), 1).astype(int))
+        bound, toward, spread = cell_bounds(lights, lo, side, shape)
+        near = near_lamps(bound, [isinstance(x, SunLight) for x in lights])
+        far = np.where(near, 0.0, bound)
+        sides = facing(far, toward, spread)
+        total = far.sum(axis=1)
+        odds = far / np.maximum(total, 1e-300)[:, None]
+        cdf = np.cumsum(odds, axis=1)
+        cdf[:, -1] = np.where(total > 0, 1.0, 0.0)
+        cdf += np.arange(len(cdf), dtype=float)[:, None]
+        return cls(lo, side, shape, np.ascontiguousarray(near.T), total, cdf.reshape(-1),
+                   odds, sides)
+
+    def cell_of(self, p: np.ndarray) -> np.ndarray:
+        """(m,) the cell of each point (points outside go to the nearest cell)."""
+        ijk = np.floor((p - self.lo) / self.cell).astype(np.int64)
+        ijk = np.clip(ijk, 0, np.asarray(self.shape) - 1)
+        return (ijk[:, 0] * self.shape[1] + ijk[:, 1]) * self.shape[2] + ijk[:, 2]
+
+    def far_facing(self, cell: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """(m,) what the far lamps could give points in ``cell`` of normal ``n``."""
+        a = self.far_sides[cell]
+        return (np.einsum("ij,ij->i", np.maximum(n, 0.0), a[:, :3])
+                + np.einsum("ij,ij->i", np.maximum(-n, 0.0), a[:, 3:]))
+
+    def pick_far(self, cell: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A far lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds."""
+        lights = self.far_odds.shape[1]
+        at = np.searchsorted(self.far_cdf, cell + u, side="right")
+        lamp = np.clip(at - cell * lights, 0, lights - 1)
+        return lamp, self.far_odds[cell, lamp]
+
+
+def reach(light) -> tuple[float, np.ndarray, float]:
+    """(S, centre, extent): a lamp gives at most about S / d² at distance d from its
+    centre beyond its extent (S: intensity, or radiance × area, in luminance)."""
+    if isinstance(light, AreaLight):
+        area = light.size_u * light.size_v
+        return (float(luminance(np.asarray(light.radiance, float))) * area,
+                np.asarray(light.center, float), 0.5 * float(np.hypot(light.size_u,
+                                                                       light.size_v)))
+    return (float(luminance(np.asarray(light.intensity, float))),
+            np.asarray(light.position, float), float(light.radius))
+
+
+def cell_bounds(lights: list, lo: np.ndarray, side: float, shape
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What each light could give in each cell, (cells, lights): S / d² with d the
+    distance from the cell to the lamp, no less than CLOSE of a cell's side (so a lamp
+    in or next to a cell is near there, whatever its power), 0 where the cell is wholly
+    outside a spot's cone, times an area light's largest cosine toward the cell; a sun its
+    irradiance. And from each
+    cell's centre, the unit direction to each lamp (cells, lights, 3) and the sine of
+    the angle the lamp can be off it (cells, lights), 1 when close."""
+    axes = [lo[k] + side * (np.arange(shape[k]) + 0.5) for k in range(3)]
+    centre = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    half = 0.5 * side * np.sqrt(3.0)  # a cell's half diagonal
+    cells = len(centre)
+    bound = np.zeros((cells, len(lights)))
+    toward = np.zeros((cells, len(lights), 3))
+    spread = np.ones((cells, len(lights)))
+    for li, light in enumerate(lights):
+        if isinstance(light, SunLight):
+            bound[:, li] = luminance(np.asarray(light.irradiance, float)) * (
+                1.0 + np.sin(light.angle / 2))
+            toward[:, li] = normalize(np.asarray(light.direction, float))
+            spread[:, li] = np.sin(light.angle / 2)
+            continue
+        s, c, extent = reach(light)
+        gap = np.maximum(np.abs(centre - c) - 0.5 * side, 0.0)
+        d = np.maximum(np.sqrt(np.einsum("ij,ij->i", gap, gap)) - extent, CLOSE * side)
+        bound[:, li] = s / (d * d)
+        vec = c - centre
+        dist = np.sqrt(np.einsum("ij,ij->i", vec, vec))
+        toward[:, li] = vec / np.maximum(dist, 1e-30)[:, None]
+        # the sine of the largest angle between the centre's direction and any point's
+        # in the cell to any point of the lamp
+        sin = np.minimum((half + extent) / np.maximum(dist, 1e-30), 1.0)
+        spread[:, li] = sin
+        cos_off = np.sqrt(1.0 - sin * sin)  # cos of that angle (0 when close)
+        if isinstance(light, SpotLight):
+            # outside the cone when the angle to the axis exceeds the cone's and the
+            # cell's: cos(axis, cell) < cos(half angle + spread)
+            cos_axis = -np.einsum("ij,j->i", toward[:, li],
+                                  normalize(np.asarray(light.direction, float)))
+            ch = light.cos_half_angle
+            sh = np.sqrt(max(1.0 - ch * ch, 0.0))
+            reach_cos = ch * cos_off - sh * sin  # cos(half angle + spread)
+            bound[:, li] *= (cos_axis >= reach_cos) | (sin >= 1.0)
+        if isinstance(light, AreaLight):
+            # at most the cosine of the light's normal with a direction into the cell
+            # (0 behind it; widened as in ``facing``)
+            cos_l = -np.einsum("ij,j->i", toward[:, li],
+                               normalize(np.asarray(light.normal, float)))
+            bound[:, li] *= np.clip(cos_l + np.sqrt(2.0) * sin, 0.0, 1.0)
+    return bound, toward, spread
+
+
+def facing(bound: np.ndarray, toward: np.ndarray, spread: np.ndarray) -> np.ndarray:
+    """(cells, 6) per cell, the bounds of its far lamps split over the six axis
+    directions (+x, +y, +z, −x, −y, −z) by the cosine their light can come in at: a
+    point of normal n gets at most Σ_k n_k⁺ A_k + n_k⁻ A_{k+3} (as n·w ≤ Σ_k n_k⁺ w_k⁺
+    + n_k⁻ w_k⁻), so a floor does not count the lamps level with it in full."""
+    # any direction w within the spread of the centre's u has |w_k - u_k| <= 2 sin(θ/2)
+    # <= sqrt(2) sin θ (θ at most 90°): widen each component by that
+    slack = np.sqrt(2.0) * spread[..., None]
+    pos = np.minimum(np.maximum(toward, 0.0) + slack, 1.0)
+    neg = np.minimum(np.maximum(-toward, 0.0) + slack, 1.0)
+    return np.concatenate([np.einsum("cl,clk->ck", bound, pos),
+                           np.einsum("cl,clk->ck", bound, neg)], axis=1)
+
+
+def near_lamps(bound: np.ndarray, always: list[bool]) -> np.ndarray:
+    """(cells, lights) bool: all lamps but the dimmest whose bounds sum to at most
+    FAR_SHARE of the cell's total; ``always`` near (suns: they reach everything)."""
+    order = np.argsort(bound, axis=1)  # dimmest first
+    tail = np.cumsum(np.take_along_axis(bound, order, axis=1), axis=1)
+    far_sorted = tail <= FAR_SHARE * bound.sum(axis=1, keepdims=True)
+    near = np.ones(bound.shape, bool)
+    np.put_along_axis(near, order, ~far_sorted, axis=1)
+    return near | np.asarray(always, bool)[None, :]
