@@ -23,6 +23,7 @@ from .scene import AreaLight, SpotLight, SunLight
 CELLS = 32  # cells along the scene's longest side
 FAR_SHARE = 1.0 / 16.0  # at most this share of a cell's total bound goes to the far group
 CLOSE = 0.1  # the nearest a lamp counts as, in cell sides
+MAX_ENTRIES = 1 << 21  # most cells × lights (each a few bytes in three tables)
 
 
 @dataclass(frozen=True)
@@ -48,11 +49,16 @@ class LightGrid:
             return None
         lo, hi = vertices.min(axis=0), vertices.max(axis=0)
         side = max(float((hi - lo).max()), 1e-9) / CELLS
-        shape = tuple(int(k) for k in np.maximum(np.ceil((hi - lo) / side), 1).astype(int))
-        bound, toward, spread = cell_bounds(lights, lo, side, shape)
+        while True:  # coarser cells for many lamps: (cells, lights) tables stay small
+            shape = tuple(int(k) for k in np.maximum(np.ceil((hi - lo) / side), 1))
+            if np.prod(shape) * len(lights) <= MAX_ENTRIES or np.prod(shape) == 1:
+                break
+            side *= 1.25
+        centre = centres(lo, side, shape)
+        bound = np.stack([in_cells(x, centre, side)[0] for x in lights], axis=1)
         near = near_lamps(bound, [isinstance(x, SunLight) for x in lights])
         far = np.where(near, 0.0, bound)
-        sides = facing(far, toward, spread)
+        sides = facing(lights, far, centre, side)
         total = far.sum(axis=1)
         odds = far / np.maximum(total, 1e-300)[:, None]
         cdf = np.cumsum(odds, axis=1)
@@ -93,71 +99,67 @@ def reach(light) -> tuple[float, np.ndarray, float]:
             np.asarray(light.position, float), float(light.radius))
 
 
-def cell_bounds(lights: list, lo: np.ndarray, side: float, shape
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What each light could give in each cell, (cells, lights): S / d² with d the
-    distance from the cell to the lamp, no less than CLOSE of a cell's side (so a lamp
-    in or next to a cell is near there, whatever its power), 0 where the cell is wholly
-    outside a spot's cone, times an area light's largest cosine toward the cell; a sun its
-    irradiance. And from each
-    cell's centre, the unit direction to each lamp (cells, lights, 3) and the sine of
-    the angle the lamp can be off it (cells, lights), 1 when close."""
+def centres(lo: np.ndarray, side: float, shape) -> np.ndarray:
+    """(cells, 3) the centres of the grid's cells, in its cell order."""
     axes = [lo[k] + side * (np.arange(shape[k]) + 0.5) for k in range(3)]
-    centre = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def in_cells(light, centre: np.ndarray, side: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What ``light`` could give in cells of ``side`` at ``centre`` (cells, 3): S / d²
+    with d the distance from the cell to the lamp, no less than CLOSE of a side (so a
+    lamp in or next to a cell is near there, whatever its power), 0 where the cell is
+    wholly outside a spot's cone, times an area light's largest cosine toward the cell;
+    a sun its irradiance. And from each centre the unit direction to the lamp (cells, 3)
+    and the sine of the angle the lamp can be off it (cells,), 1 when close."""
     half = 0.5 * side * np.sqrt(3.0)  # a cell's half diagonal
     cells = len(centre)
-    bound = np.zeros((cells, len(lights)))
-    toward = np.zeros((cells, len(lights), 3))
-    spread = np.ones((cells, len(lights)))
-    for li, light in enumerate(lights):
-        if isinstance(light, SunLight):
-            bound[:, li] = luminance(np.asarray(light.irradiance, float)) * (
-                1.0 + np.sin(light.angle / 2))
-            toward[:, li] = normalize(np.asarray(light.direction, float))
-            spread[:, li] = np.sin(light.angle / 2)
-            continue
-        s, c, extent = reach(light)
-        gap = np.maximum(np.abs(centre - c) - 0.5 * side, 0.0)
-        d = np.maximum(np.sqrt(np.einsum("ij,ij->i", gap, gap)) - extent, CLOSE * side)
-        bound[:, li] = s / (d * d)
-        vec = c - centre
-        dist = np.sqrt(np.einsum("ij,ij->i", vec, vec))
-        toward[:, li] = vec / np.maximum(dist, 1e-30)[:, None]
-        # the sine of the largest angle between the centre's direction and any point's
-        # in the cell to any point of the lamp
-        sin = np.minimum((half + extent) / np.maximum(dist, 1e-30), 1.0)
-        spread[:, li] = sin
-        cos_off = np.sqrt(1.0 - sin * sin)  # cos of that angle (0 when close)
-        if isinstance(light, SpotLight):
-            # outside the cone when the angle to the axis exceeds the cone's and the
-            # cell's: cos(axis, cell) < cos(half angle + spread)
-            cos_axis = -np.einsum("ij,j->i", toward[:, li],
-                                  normalize(np.asarray(light.direction, float)))
-            ch = light.cos_half_angle
-            sh = np.sqrt(max(1.0 - ch * ch, 0.0))
-            reach_cos = ch * cos_off - sh * sin  # cos(half angle + spread)
-            bound[:, li] *= (cos_axis >= reach_cos) | (sin >= 1.0)
-        if isinstance(light, AreaLight):
-            # at most the cosine of the light's normal with a direction into the cell
-            # (0 behind it; widened as in ``facing``)
-            cos_l = -np.einsum("ij,j->i", toward[:, li],
-                               normalize(np.asarray(light.normal, float)))
-            bound[:, li] *= np.clip(cos_l + np.sqrt(2.0) * sin, 0.0, 1.0)
-    return bound, toward, spread
+    if isinstance(light, SunLight):
+        spread = np.sin(light.angle / 2)
+        return (np.full(cells, luminance(np.asarray(light.irradiance, float)) * (1 + spread)),
+                np.tile(normalize(np.asarray(light.direction, float)), (cells, 1)),
+                np.full(cells, spread))
+    s, c, extent = reach(light)
+    gap = np.maximum(np.abs(centre - c) - 0.5 * side, 0.0)
+    d = np.maximum(np.sqrt(np.einsum("ij,ij->i", gap, gap)) - extent, CLOSE * side)
+    bound = s / (d * d)
+    vec = c - centre
+    dist = np.sqrt(np.einsum("ij,ij->i", vec, vec))
+    toward = vec / np.maximum(dist, 1e-30)[:, None]
+    # the sine of the largest angle between the centre's direction and any point's in
+    # the cell to any point of the lamp
+    sin = np.minimum((half + extent) / np.maximum(dist, 1e-30), 1.0)
+    if isinstance(light, SpotLight):
+        # outside the cone when the angle to the axis exceeds the cone's and the cell's:
+        # cos(axis, cell) < cos(half angle + spread)
+        cos_axis = -toward @ normalize(np.asarray(light.direction, float))
+        ch = light.cos_half_angle
+        reach_cos = ch * np.sqrt(1.0 - sin * sin) - np.sqrt(max(1.0 - ch * ch, 0.0)) * sin
+        bound = bound * ((cos_axis >= reach_cos) | (sin >= 1.0))
+    if isinstance(light, AreaLight):
+        # at most the cosine of the light's normal with a direction into the cell (0
+        # behind it; widened as in ``facing``)
+        cos_l = -toward @ normalize(np.asarray(light.normal, float))
+        bound = bound * np.clip(cos_l + np.sqrt(2.0) * sin, 0.0, 1.0)
+    return bound, toward, sin
 
 
-def facing(bound: np.ndarray, toward: np.ndarray, spread: np.ndarray) -> np.ndarray:
-    """(cells, 6) per cell, the bounds of its far lamps split over the six axis
-    directions (+x, +y, +z, −x, −y, −z) by the cosine their light can come in at: a
-    point of normal n gets at most Σ_k n_k⁺ A_k + n_k⁻ A_{k+3} (as n·w ≤ Σ_k n_k⁺ w_k⁺
-    + n_k⁻ w_k⁻), so a floor does not count the lamps level with it in full."""
-    # any direction w within the spread of the centre's u has |w_k - u_k| <= 2 sin(θ/2)
-    # <= sqrt(2) sin θ (θ at most 90°): widen each component by that
-    slack = np.sqrt(2.0) * spread[..., None]
-    pos = np.minimum(np.maximum(toward, 0.0) + slack, 1.0)
-    neg = np.minimum(np.maximum(-toward, 0.0) + slack, 1.0)
-    return np.concatenate([np.einsum("cl,clk->ck", bound, pos),
-                           np.einsum("cl,clk->ck", bound, neg)], axis=1)
+def facing(lights: list, far: np.ndarray, centre: np.ndarray, side: float) -> np.ndarray:
+    """(cells, 6) per cell, the bounds ``far`` (cells, lights) of its far lamps split
+    over the six axis directions (+x, +y, +z, −x, −y, −z) by the cosine their light can
+    come in at: a point of normal n gets at most Σ_k n_k⁺ A_k + n_k⁻ A_{k+3} (as n·w ≤
+    Σ_k n_k⁺ w_k⁺ + n_k⁻ w_k⁻), so a floor does not count the lamps level with it in
+    full."""
+    out = np.zeros((len(centre), 6))
+    for li in np.flatnonzero(far.any(axis=0)):
+        _, toward, spread = in_cells(lights[li], centre, side)
+        # any direction w within the spread of the centre's u has |w_k - u_k| <=
+        # 2 sin(θ/2) <= sqrt(2) sin θ (θ at most 90°): widen each component by that
+        slack = np.sqrt(2.0) * spread[:, None]
+        out[:, :3] += far[:, li, None] * np.minimum(np.maximum(toward, 0.0) + slack, 1.0)
+        out[:, 3:] += far[:, li, None] * np.minimum(np.maximum(-toward, 0.0) + slack, 1.0)
+    return out
 
 
 def near_lamps(bound: np.ndarray, always: list[bool]) -> np.ndarray:

@@ -159,3 +159,18 @@ def test_the_far_group_gives_the_far_lamps_light(one_light):
                                np.zeros(m))[:, 1] for s in range(100)], axis=0)
     assert want.mean() > 0
     assert got.mean() == pytest.approx(want.mean(), rel=0.02)
+
+
+def test_many_lamps_keep_the_grid_small():
+    """600 lamps in a cube-shaped scene: the cells coarsen so that the (cells, lights)
+    tables stay within MAX_ENTRIES; each cell's far odds still add up to one."""
+    rng = np.random.default_rng(0)
+    lights = [PointLight(rng.uniform(-5, 5, 3), np.full(3, rng.uniform(1, 10)))
+              for _ in range(600)]
+    grid = LightGrid.of(lights, rng.uniform(-5, 5, (1000, 3)))
+    cells = int(np.prod(grid.shape))
+    assert cells * len(lights) <= light_grid.MAX_ENTRIES
+    assert cells >= 27  # coarser, not one cell
+    has_far = grid.far_bound > 0
+    assert has_far.mean() > 0.5
+    np.testing.assert_allclose(grid.far_odds[has_far].sum(axis=1), 1.0)
