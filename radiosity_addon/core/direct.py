@@ -25,7 +25,7 @@ from .sampling import stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
 from .strata import Strata
 
-CHUNK_RAYS = 1 << 21  # points × samples evaluated at once (bounds the temporaries)
+CHUNK_RAYS = 1 << 21  # points × samples (or lights) evaluated at once: bounds temporaries
 LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
 # a light due less than 1/ROULETTE of a shadow ray gets one with ROULETTE × that chance
 ROULETTE = 8.0
@@ -167,8 +167,9 @@ class DirectLight:
         ``one_light``: each point samples one light source, picked at random (for the
         many points inside a gather, whose noise the gather averages)."""
         out = np.zeros((len(points), 3))
-        # many points with few samples (gather hits) go in big chunks: per-call overhead
-        chunk = max(2048, CHUNK_RAYS // max(samples, 1))
+        # many points with few samples (gather hits) go in big chunks: per-call overhead;
+        # but no bigger than the (points, lights) tables of the light choice allow
+        chunk = max(2048, CHUNK_RAYS // max(samples, len(self.lights) + 1))
         for s in range(0, len(points), chunk):
             sl = slice(s, s + chunk)
             # geometry from the point itself; only the shadow rays start off the surface
@@ -278,17 +279,25 @@ class DirectLight:
     def _unshadowed(self, p, n, coarse: bool = False, near=None) -> np.ndarray:
         """(m, lights) what each light source would give points ``p`` unshadowed; with
         ``near`` (lights, m), 0 where it is False (not looked at)."""
-        m, sun = len(p), self.sun
+        m = len(p)
         out = np.zeros((m, len(self.lights)))
-        pairs = np.repeat(~sun[:, None], m, axis=1) if near is None else near & ~sun[:, None]
-        which, rows = np.nonzero(pairs)  # the lights that are not suns: all at once
-        lamp = self.table.point_like[which]
-        out[rows[lamp], which[lamp]] = self.table.unshadowed(which[lamp], p[rows[lamp]],
-                                                            n[rows[lamp]])
-        out[rows[~lamp], which[~lamp]] = self.areas.unshadowed(which[~lamp], p[rows[~lamp]],
-                                                              n[rows[~lamp]], coarse)
-        for li in np.flatnonzero(sun):
-            out[:, li] = unshadowed(self.lights[li], p, n, coarse)
+        which, rows = np.nonzero(np.ones((len(self.lights), m), bool) if near is None
+                                 else near)
+        out[rows, which] = self._pairs_unshadowed(which, rows, p, n, coarse)
+        return out
+
+    def _pairs_unshadowed(self, which, rows, p, n, coarse: bool = False) -> np.ndarray:
+        """(r,) what light ``which`` (r,) would give point ``rows`` (r,) unshadowed."""
+        out = np.zeros(len(which))
+        for kind, table in ((self.table.point_like, self.table), (self.areas.area_light,
+                                                                  self.areas)):
+            at = np.flatnonzero(kind[which])
+            if len(at):
+                args = (coarse,) if table is self.areas else ()
+                out[at] = table.unshadowed(which[at], p[rows[at]], n[rows[at]], *args)
+        for li in np.unique(which[self.sun[which]]):
+            at = np.flatnonzero(which == li)
+            out[at] = unshadowed(self.lights[li], p[rows[at]], n[rows[at]], coarse)
         return out
 
     def _one_of(self, p, n, ng, samples, rng):
@@ -296,29 +305,49 @@ class DirectLight:
         unshadowed (a tenth of the odds spread evenly, so that every light that reaches
         the point can be picked: unbiased), its light divided by the odds. The grid's
         far lamps are one more choice, with their bound for weight; picked, it picks
-        one of them by its bound."""
+        one of them by its bound. The choices are (point, light) pairs, the cell's near
+        lamps only: a gather's many hits would otherwise fill (points, lights) tables."""
         m, lights = len(p), len(self.lights)
-        cell, near, weight = self._weights(p, n, coarse=True, alone=False)
-        if cell is None:
-            choice = np.ones((m, lights), bool)
+        # List each point's choices, point by point, the far group last
+        if self.grid is None:
+            rows, which = np.nonzero(np.ones((m, lights), bool))
+            weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
         else:
+            cell = self.grid.cell_of(p)
+            near = self.grid.near[:, cell]
+            rows, which = np.nonzero(near.T)
+            weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
             far = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
-            weight = np.column_stack([weight, far])
-            choice = np.column_stack([near.T, far > 0])
-        total = weight.sum(axis=1, keepdims=True)
-        even = 1.0 / np.maximum(choice.sum(axis=1, keepdims=True), 1)
-        odds = np.where(choice, np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300)
-                                         + 0.1 * even, even), 0.0)
-        last = choice.shape[1] - 1 - np.argmax(choice[:, ::-1], axis=1)
-        pick = np.minimum((np.cumsum(odds, axis=1) < rng.random(m)[:, None]).sum(axis=1),
-                          last)
-        chosen = odds[np.arange(m), pick]
-        if cell is not None:
+            g = np.flatnonzero(far > 0)
+            if len(g):
+                order = np.argsort(np.concatenate([rows, g]), kind="stable")
+                rows = np.concatenate([rows, g])[order]
+                which = np.concatenate([which, np.full(len(g), lights)])[order]
+                weight = np.concatenate([weight, far[g]])[order]
+        # Weigh them: 0.9 by what they give, 0.1 evenly
+        total = np.bincount(rows, weight, m)[rows]
+        even = 1.0 / np.bincount(rows, minlength=m)[rows]
+        odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 * even,
+                        even)
+        # Pick one per point by its cumulative odds (points with no choice get nothing)
+        start = np.searchsorted(rows, np.arange(m))
+        end = np.searchsorted(rows, np.arange(m), side="right")
+        cum = np.cumsum(odds)
+        base = np.where(start > 0, cum[np.maximum(start - 1, 0)], 0.0)
+        k = np.searchsorted(cum, base + rng.random(m))
+        has = end > start
+        k = np.clip(k, start, end - 1)[has]
+        pick, chosen = which[k], odds[k]
+        if self.grid is not None:
             grouped = np.flatnonzero(pick == lights)
-            lamp, lamp_odds = self.grid.pick_far(cell[grouped], rng.random(len(grouped)))
+            lamp, lamp_odds = self.grid.pick_far(cell[has][grouped],
+                                                 rng.random(len(grouped)))
             pick[grouped] = lamp
             chosen[grouped] *= lamp_odds
-        return self._each(pick, p, n, ng, samples, rng) / chosen[:, None]
+        out = np.zeros((m, 3))
+        at = np.flatnonzero(has)
+        out[at] = self._each(pick, p[at], n[at], ng[at], samples, rng) / chosen[:, None]
+        return out
 
     # -- emitting geometry -------------------------------------------------------------
     def _emitters(self, p, n, ng, samples, rng, mis_gather, strata=None):
