@@ -29,7 +29,7 @@ from .raycast import RayEngine
 from .sampling import cosine_directions
 from .strata import Strata
 
-SHORT_HIT = 4.0  # gather hits nearer than this × the hit element's size get exact direct
+SHORT_HIT = 2.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 2
 CONTACT_GATHER = 4  # rays of the one-bounce gather at hits on contact elements
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
