@@ -150,10 +150,13 @@ def final_gather(
     stats.update(_rays_per_point(stats["gather_rays"], share))
     cs = prep.corner_sample
 
-    def at_corners(values):
-        return np.where(cs[..., None] >= 0, values[cs], 0.0)
+    def at_corners(values, dtype=np.float32):
+        # (the passes in float32, as their attributes hold them: half the bytes)
+        got = np.asarray(values, dtype)[np.maximum(cs, 0)]
+        got[cs < 0] = 0.0
+        return got
 
-    corner = at_corners(out)
+    corner = at_corners(out, float)
     passes = {
         "light": at_corners(direct_l + indirect),
         "direct": at_corners(smp.reflectance * (direct_l + sky)),

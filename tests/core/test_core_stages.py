@@ -168,12 +168,14 @@ def test_passes_add_up_and_light_is_without_albedo():
     p = res.corner_passes
     rho = np.asarray(sc.reflectance)[sc.tri_material][:, None, :]
     emit = np.asarray(sc.emission)[sc.tri_material][:, None, :]
+    # (the passes are float32, as the attributes that hold them)
+    assert all(v.dtype == np.float32 for v in p.values())
     np.testing.assert_allclose(emit + p["direct"] + p["indirect"], res.corner_radiance,
-                               rtol=1e-12, atol=1e-12)
+                               rtol=1e-6, atol=1e-9)
     lit = rho > 0
     np.testing.assert_allclose((p["light"] * rho)[np.broadcast_to(lit, p["light"].shape)],
                                (res.corner_radiance - emit)[np.broadcast_to(
-                                   lit, p["light"].shape)], rtol=1e-9, atol=1e-12)
+                                   lit, p["light"].shape)], rtol=1e-6, atol=1e-9)
     assert (p["indirect"] >= 0).all() and p["indirect"].sum() > 0.05 * p["direct"].sum()
     assert "ao" not in p
 

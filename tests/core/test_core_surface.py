@@ -135,7 +135,8 @@ def test_corners_take_their_own_albedo_times_the_light():
     emit[..., 1] = 0.05 * (x + 1)
     res = bake(replace(sc, corner_reflectance=rho, corner_emission=emit), FAST)
     light = res.corner_passes["light"]
-    np.testing.assert_allclose(res.corner_radiance, emit + rho * light, rtol=1e-12)
+    # (the passes are float32)
+    np.testing.assert_allclose(res.corner_radiance, emit + rho * light, rtol=1e-6)
     plain = bake(sc, FAST).corner_passes["light"]
     np.testing.assert_allclose(light, plain, rtol=0.01)
 
