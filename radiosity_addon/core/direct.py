@@ -324,6 +324,9 @@ class DirectLight:
                 rows = np.concatenate([rows, g])[order]
                 which = np.concatenate([which, np.full(len(g), lights)])[order]
                 weight = np.concatenate([weight, far[g]])[order]
+        out = np.zeros((m, 3))
+        if not len(rows):  # no lamp reaches any of the points (spots turned away)
+            return out
         # Weigh them: 0.9 by what they give, 0.1 evenly
         total = np.bincount(rows, weight, m)[rows]
         even = 1.0 / np.bincount(rows, minlength=m)[rows]
@@ -344,7 +347,6 @@ class DirectLight:
                                                  rng.random(len(grouped)))
             pick[grouped] = lamp
             chosen[grouped] *= lamp_odds
-        out = np.zeros((m, 3))
         at = np.flatnonzero(has)
         out[at] = self._each(pick, p[at], n[at], ng[at], samples, rng) / chosen[:, None]
         return out

@@ -174,3 +174,38 @@ def test_many_lamps_keep_the_grid_small():
     has_far = grid.far_bound > 0
     assert has_far.mean() > 0.5
     np.testing.assert_allclose(grid.far_odds[has_far].sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("one_light", [False, True])
+def test_points_no_lamp_reaches_get_no_light_not_nan(one_light):
+    """Two spots turned up into the sky and one down: the floor's cells away from the
+    one turned down have no lamp to look at, and their points get 0 (picking from
+    nothing once gave NaN there); under the one turned down the light is what it gives."""
+    v, t = grid_quad([(-10, -10, 0), (10, -10, 0), (10, 10, 0), (-10, 10, 0)], 16)
+    up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
+    half = np.radians(30)
+    lights = [SpotLight(np.array([x, 0.0, 3.0]), d, np.full(3, 50.0), np.cos(half))
+              for x, d in ((-6.0, up), (6.0, up), (0.0, down))]
+    grid = LightGrid.of(lights, v)
+    assert grid is not None and not grid.near.any(axis=0).all()  # some cells look at none
+    engine = make_engine(v[t].astype(np.float32), 1)
+    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
+                                   np.zeros((0, 3)))
+    dl = DirectLight(engine, empty, lights, 1e-5, grid=grid)
+    rng = np.random.default_rng(1)
+    near_spot = rng.uniform(-2, 2, (400, 2))  # half of them under the spot turned down
+    p = np.c_[np.r_[rng.uniform(-9.5, 9.5, (400, 2)), near_spot], np.zeros(800)]
+    n = np.tile(up, (800, 1))
+    e = np.mean([dl.irradiance(p, n, n, 4, np.random.default_rng(s), one_light=one_light)
+                 for s in range(40)], axis=0)
+    assert np.isfinite(e).all()
+    r = np.hypot(p[:, 0], p[:, 1]) / 3.0  # tan of the angle off the spot turned down
+    lit, dark = r < np.tan(0.8 * half), r > np.tan(1.1 * half)
+    assert lit.sum() > 20
+    want = unshadowed(lights[2], p[lit], n[lit])  # (grey: luminance = each channel)
+    assert e[lit, 0].mean() == pytest.approx(want.mean(), rel=0.05)
+    assert (e[dark] == 0).all()
+    off = np.flatnonzero(np.abs(p[:, 1]) > 3)  # cells with no lamp in or next to them
+    assert not grid.near[:, grid.cell_of(p[off])].any()
+    alone = dl.irradiance(p[off], n[off], n[off], 4, rng, one_light=one_light)
+    assert (alone == 0).all()  # (no point of the call has a lamp to look at)
