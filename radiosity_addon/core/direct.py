@@ -289,12 +289,12 @@ class DirectLight:
     def _pairs_unshadowed(self, which, rows, p, n, coarse: bool = False) -> np.ndarray:
         """(r,) what light ``which`` (r,) would give point ``rows`` (r,) unshadowed."""
         out = np.zeros(len(which))
-        for kind, table in ((self.table.point_like, self.table), (self.areas.area_light,
-                                                                  self.areas)):
-            at = np.flatnonzero(kind[which])
-            if len(at):
-                args = (coarse,) if table is self.areas else ()
-                out[at] = table.unshadowed(which[at], p[rows[at]], n[rows[at]], *args)
+        at = np.flatnonzero(self.table.point_like[which])
+        if len(at):
+            out[at] = self.table.unshadowed(which[at], p[rows[at]], n[rows[at]])
+        at = np.flatnonzero(self.areas.area_light[which])
+        if len(at):
+            out[at] = self.areas.unshadowed(which[at], p[rows[at]], n[rows[at]], coarse)
         for li in np.unique(which[self.sun[which]]):
             at = np.flatnonzero(which == li)
             out[at] = unshadowed(self.lights[li], p[rows[at]], n[rows[at]], coarse)
@@ -310,13 +310,13 @@ class DirectLight:
         m, lights = len(p), len(self.lights)
         # List each point's choices, point by point, the far group last
         if self.grid is None:
-            rows, which = np.nonzero(np.ones((m, lights), bool))
-            weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
+            near = np.ones((lights, m), bool)
         else:
             cell = self.grid.cell_of(p)
             near = self.grid.near[:, cell]
-            rows, which = np.nonzero(near.T)
-            weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
+        rows, which = np.nonzero(near.T)
+        weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
+        if self.grid is not None:
             far = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
             g = np.flatnonzero(far > 0)
             if len(g):
