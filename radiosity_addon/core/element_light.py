@@ -54,7 +54,9 @@ class ElementLight:
 
     vertex: np.ndarray  # (N, 2, 3) at element vertices, exact
     vertex_sky: np.ndarray  # (N, 2, 3) the part of it the sky gives
-    vertex_rows: np.ndarray  # (N, 2, rays) HitTable rows of each vertex's gather rays
+    # (N, 2) bool: every gather ray of the vertex met the back of a surface (or nothing),
+    # kept instead of the rays' rows, which would take 32 times the bytes
+    vertex_backs: np.ndarray
     element: np.ndarray  # (E, 2, 3) per element: vertex mean + correction
     shift: np.ndarray  # (E, 2, 3) the correction: element - vertex mean
     corrected: int  # elements whose mean was corrected
@@ -71,7 +73,7 @@ def element_direct(
     smp = element_vertex_samples(mesh, elements.reflectance, elements.emission,
                                  tuning.sample_nudge)
     two = elements.two_sided_vertices()
-    rows = np.full((nv, 2, rays), gather.hits.nothing, np.int32)
+    backs = np.ones((nv, 2), bool)  # a one-sided vertex's back sees nothing
     vsky = np.zeros((nv, 2, 3))
 
     def work(sl: slice, rng: np.random.Generator) -> None:
@@ -92,11 +94,11 @@ def element_direct(
             )
             vdirect[idx, side] = smp.reflectance[idx] * (got.direct + got.indirect)
             vsky[idx, side] = smp.reflectance[idx] * got.indirect  # sky seen by the gather
-            rows[idx, side] = got.rows
+            backs[idx, side] = gather.hits.backs_only(got.rows)
 
     yield from chunks.run(nv, 1024, work)
     element = vdirect[mesh.tris].mean(axis=1)
-    return ElementLight(vdirect, vsky, rows, element, np.zeros_like(element), 0)
+    return ElementLight(vdirect, vsky, backs, element, np.zeros_like(element), 0)
 
 
 def correct(
@@ -146,5 +148,5 @@ def correct(
     new = np.maximum(cur + at_x - interp, 0.0)
     element[elems, sides] = new
     shift[elems, sides] = new - cur
-    return ElementLight(light.vertex, light.vertex_sky, light.vertex_rows, element, shift,
+    return ElementLight(light.vertex, light.vertex_sky, light.vertex_backs, element, shift,
                         len(elems))

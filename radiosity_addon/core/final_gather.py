@@ -25,7 +25,7 @@ from .adaptive import (
 from .chunks import Chunks, Stage
 from .direct import DirectLight
 from .element_light import ElementLight, Elements
-from .gather import FinalGather, Gathered, HitTable
+from .gather import FinalGather, Gathered, hidden
 from .geometry import luminance
 from .gouraud import fill_hidden, vertex_average
 from .occlusion import ambient_occlusion
@@ -58,8 +58,7 @@ class SolutionAtVertices:
 
 
 def solution_at_vertices(
-    elements: Elements, light: ElementLight, reflected: np.ndarray, hits: HitTable,
-    tuning: Tuning,
+    elements: Elements, light: ElementLight, reflected: np.ndarray, tuning: Tuning,
 ) -> SolutionAtVertices:
     """Element vertex values of the element solution (``reflected`` (E, 2, 3): what the
     shooting left on each element side)."""
@@ -73,7 +72,7 @@ def solution_at_vertices(
     two = elements.two_sided_vertices()
     for side in (0, 1):
         if tuning.contact_handling:
-            hid = hits.hidden(light.vertex_rows[:, side], light.vertex[:, side])
+            hid = hidden(light.vertex_backs[:, side], light.vertex[:, side])
             if side == 1:  # one-sided vertices have no back to hide
                 hid &= two
         else:
@@ -109,7 +108,7 @@ def final_gather(
     vertices get the element solution's smooth values."""
     st = settings
     mesh = elements.mesh
-    sol = solution_at_vertices(elements, light, reflected, HitTable(len(mesh)), tuning)
+    sol = solution_at_vertices(elements, light, reflected, tuning)
     contact = sol.contact if sol.contact is not None else np.zeros((len(mesh), 2), bool)
     gather = FinalGather(
         mesh, engine, direct, elements.emission, elements.two_sided, prep.scene.sky,

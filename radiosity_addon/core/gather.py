@@ -61,17 +61,24 @@ class HitTable:
         out[: self.sky] = values.reshape((self.sky,) + values.shape[2:])
         return out
 
-    def hidden(self, rows: np.ndarray, direct: np.ndarray) -> np.ndarray:
-        """(N,) points with no direct light whose gather rays (``rows`` (N, k)) all met the
-        back of a surface: under a box standing on the floor, inside a closed object. Two-
-        sided or not, an oriented solid is seen from inside only by its back faces; a point
-        that sees any front face or the sky is visible."""
+    def backs_only(self, rows: np.ndarray) -> np.ndarray:
+        """(N,) points whose gather rays (``rows`` (N, k)) all met the back of a surface
+        (or nothing): see ``hidden``."""
         if rows.shape[1] == 0:
             return np.zeros(len(rows), bool)
         back = np.zeros(self.size, bool)
         back[1 : self.sky : 2] = True
         back[self.nothing] = True
-        return (direct.max(axis=1) <= 0) & np.take(back, rows).all(axis=1)
+        return np.take(back, rows).all(axis=1)
+
+
+def hidden(backs_only: np.ndarray, direct: np.ndarray) -> np.ndarray:
+    """(N,) points with no direct light (``direct`` (N, 3)) whose gather rays all met the
+    back of a surface (``backs_only`` (N,), see ``HitTable.backs_only``): under a box
+    standing on the floor, inside a closed object. Two-sided or not, an oriented solid is
+    seen from inside only by its back faces; a point that sees any front face or the sky
+    is visible."""
+    return (direct.max(axis=1) <= 0) & backs_only
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from scenes import assemble
 from radiosity_addon.core.chunks import Chunks, finish
 from radiosity_addon.core.direct import DirectLight, Emitters
 from radiosity_addon.core.element_light import Elements, correct, element_direct
-from radiosity_addon.core.gather import HitTable, SkyGather
+from radiosity_addon.core.gather import HitTable, SkyGather, hidden
 from radiosity_addon.core.geometry import uniform_barycentric
 from radiosity_addon.core.mesh import build_elements
 from radiosity_addon.core.prepare import prepare
@@ -97,7 +97,8 @@ def test_hit_table_rows_and_hidden_points():
     rows = np.array([[1, 3, 7], [1, 3, 0], [1, 3, 6], [5, 5, 5]])
     direct = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0]], float)
     # all backs (or nothing) and no direct light: hidden; a front or the sky: seen
-    assert h.hidden(rows, direct).tolist() == [True, False, False, False]
+    assert h.backs_only(rows).tolist() == [True, False, False, True]
+    assert hidden(h.backs_only(rows), direct).tolist() == [True, False, False, False]
     assert h.per_side(np.arange(12.0).reshape(3, 2, 2))[[0, 5, 6, 7]].tolist() == [
         [0, 1], [10, 11], [0, 0], [0, 0]]
 
