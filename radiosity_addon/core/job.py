@@ -255,6 +255,7 @@ class BakeJob:
             frac = sh.unshot_power() / sh.initial_power
             self.fraction = 0.2 + 0.5 * min(1.0, np.log(max(frac, 1e-12)) / np.log(st.convergence))
             yield
+        sh.close()  # the final gather wants its memory
         self.stats["shooting_seconds"] = time.perf_counter() - t_shoot
         self.stats["shooting_rays"] = rays
         self.stats["unshot_fraction"] = (

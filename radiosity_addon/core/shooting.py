@@ -119,6 +119,8 @@ class Shooter:
     def ambient(self) -> np.ndarray:
         """Cohen et al. 1988: unshot radiance spread evenly, times the inter-reflection
         factor 1 / (1 - ρ̄). For display of partial solutions only."""
+        if self.unshot is None:  # closed
+            return self._ambient
         total = max(self.mesh.area.sum(), 1e-30)
         mean_unshot = (self.unshot * self.mesh.area[:, None, None]).sum(axis=(0, 1)) / total
         return self.overall_reflectance * mean_unshot
@@ -190,9 +192,18 @@ class Shooter:
             f.result()  # a worker's exception surfaces here
 
     def close(self) -> None:
+        """No more shots: end the worker threads and let go of what only shooting reads
+        (about 220 bytes per element, which the final gather can use), keeping the
+        solution, its unshot power and its ambient term."""
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+        if self.unshot is not None:
+            self._ambient = self.ambient()
+            self.unshot_power()  # kept in _power
+            self.unshot = self._unshot_w = None
+        self._axes32 = self._gain = self._gain2 = self._power_gain = None
+        self._normal32 = self._rho_w = self._order = self._start = None
 
     def _plan(self) -> list[tuple[int, int, int]]:
         """(patch side key = 2·patch + side, hemi-cubes, resolution) of the next batch."""

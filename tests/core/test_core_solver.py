@@ -211,6 +211,25 @@ def test_ambient_term_brings_partial_solutions_close():
     job.close()
 
 
+def test_a_closed_shooter_keeps_its_solution_and_lets_go_of_the_rest():
+    # the final gather gets the memory shooting held; previews and progress still read
+    # the solution, its unshot power and its ambient term
+    job = BakeJob(cornell_box(cuts=4), BakeSettings(max_element_size=0.05))
+    while job.stage != "shooting":
+        job.step(0.01)
+    job.step(0.05)
+    sh = job.shooter
+    assert sh.shots > 0 and sh.unshot_power() > 0
+    before = (sh.L.copy(), sh.unshot_power(), sh.ambient(), job.preview_corners())
+    sh.close()
+    assert sh.unshot is None and sh._axes32 is None
+    after = (sh.L, sh.unshot_power(), sh.ambient(), job.preview_corners())
+    for a, b in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert 0 < job.progress.unshot_fraction < 1
+    job.close()
+
+
 @pytest.mark.parametrize("bad", ["nan", "nolight", "empty"])
 def test_bad_input_is_refused_with_a_message(bad):
     sc = cornell_box(cuts=2)
