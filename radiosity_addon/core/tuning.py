@@ -29,8 +29,8 @@ class Tuning:
     # peak memory a bake adds: per element the scene needs before refinement (refinement
     # grows them), plus the chunks in flight; for the estimate shown before a bake
     # (fitted to measured peaks, bench/README.md)
-    bytes_per_element: int = 2150
-    working_bytes: int = 115_000_000
+    bytes_per_element: int = 1700
+    working_bytes: int = 100_000_000
     # adaptive sampling's passes, as slices of a point's rays (see adaptive.py)
     adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
     # neighbours pool their gathered indirect light within Ward's ε below this (reuse.py);
