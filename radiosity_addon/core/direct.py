@@ -29,6 +29,7 @@ CHUNK_RAYS = 1 << 21  # points × samples (or lights) evaluated at once: bounds 
 LIGHT_PATTERNS = 64  # stratified emitter point sets drawn per call
 # a light due less than 1/ROULETTE of a shadow ray gets one with ROULETTE × that chance
 ROULETTE = 8.0
+ONE_CANDIDATES = 2  # lamps drawn per point to resample one light from (``_resampled``)
 
 
 @dataclass
@@ -301,54 +302,51 @@ class DirectLight:
         return out
 
     def _one_of(self, p, n, ng, samples, rng):
-        """One light source per point, picked in proportion to what each would give it
-        unshadowed (a tenth of the odds spread evenly, so that every light that reaches
-        the point can be picked: unbiased), its light divided by the odds. The grid's
-        far lamps are one more choice, with their bound for weight; picked, it picks
-        one of them by its bound. The choices are (point, light) pairs, the cell's near
-        lamps only: a gather's many hits would otherwise fill (points, lights) tables."""
-        m, lights = len(p), len(self.lights)
-        # List each point's choices, point by point, the far group last
-        if self.grid is None:
-            near = np.ones((lights, m), bool)
-        else:
-            cell = self.grid.cell_of(p)
-            near = self.grid.near[:, cell]
-        rows, which = np.nonzero(near.T)
-        weight = self._pairs_unshadowed(which, rows, p, n, coarse=True)
+        """One light source per point, its light divided by the odds of picking it
+        (unbiased while every light that reaches the point can be picked). With a grid,
+        by resampling (``_resampled``); without one (one lamp besides the suns), in
+        proportion to what each would give the point unshadowed, a tenth of the odds
+        spread evenly."""
+        m = len(p)
         if self.grid is not None:
-            far = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
-            g = np.flatnonzero(far > 0)
-            if len(g):
-                order = np.argsort(np.concatenate([rows, g]), kind="stable")
-                rows = np.concatenate([rows, g])[order]
-                which = np.concatenate([which, np.full(len(g), lights)])[order]
-                weight = np.concatenate([weight, far[g]])[order]
+            return self._resampled(p, n, ng, samples, rng)
+        lights = len(self.lights)
+        weight = self._unshadowed(p, n, coarse=True)  # (m, lights)
+        total = weight.sum(axis=1, keepdims=True)
+        odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
+                        1.0 / lights)
+        cum = np.cumsum(odds, axis=1)
+        pick = np.minimum((cum < rng.random(m)[:, None] * cum[:, -1:]).sum(axis=1),
+                          lights - 1)
+        chosen = odds[np.arange(m), pick]
+        return self._each(pick, p, n, ng, samples, rng) / chosen[:, None]
+
+    def _resampled(self, p, n, ng, samples, rng):
+        """One light per point by resampled importance sampling (Talbot et al. 2005):
+        ONE_CANDIDATES lamps drawn by the odds of the point's cell (``pick_one``: one
+        lookup, however many lamps), one of them kept in proportion to what it would
+        give the point unshadowed over its odds, and its light weighed by
+        f / p̂ · mean(p̂ / q). Unbiased: the target p̂ (unshadowed light plus a tenth of
+        the cell's share, so never 0 for a lamp that reaches the cell) is a function of
+        the lamp and the point alone. Close to picking by what every lamp gives, for
+        the cost of two unshadowed estimates instead of one per near lamp."""
+        m, k = len(p), ONE_CANDIDATES
+        cell = self.grid.cell_of(p)
+        cand, q = self.grid.pick_one(np.tile(cell, k), rng.random(k * m))
+        rows = np.tile(np.arange(m), k)
+        target = 0.1 * q * self.grid.one_total[cell][rows]
+        ok = np.flatnonzero(q > 0)  # no candidate where no lamp reaches the cell
+        target[ok] += self._pairs_unshadowed(cand[ok], rows[ok], p, n, coarse=True)
+        w = (target / np.maximum(q, 1e-300)).reshape(k, m)
+        wsum = w.sum(axis=0)
+        # Keep candidate j with the odds w_j / Σ w
+        keep = (np.cumsum(w, axis=0) < (rng.random(m) * wsum)[None]).sum(axis=0)
+        keep = np.minimum(keep, k - 1)
+        at = np.flatnonzero(wsum > 0)
+        slot = keep[at] * m + at
         out = np.zeros((m, 3))
-        if not len(rows):  # no lamp reaches any of the points (spots turned away)
-            return out
-        # Weigh them: 0.9 by what they give, 0.1 evenly
-        total = np.bincount(rows, weight, m)[rows]
-        even = 1.0 / np.bincount(rows, minlength=m)[rows]
-        odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 * even,
-                        even)
-        # Pick one per point by its cumulative odds (points with no choice get nothing)
-        start = np.searchsorted(rows, np.arange(m))
-        end = np.searchsorted(rows, np.arange(m), side="right")
-        cum = np.cumsum(odds)
-        base = np.where(start > 0, cum[np.maximum(start - 1, 0)], 0.0)
-        k = np.searchsorted(cum, base + rng.random(m))
-        has = end > start
-        k = np.clip(k, start, end - 1)[has]
-        pick, chosen = which[k], odds[k]
-        if self.grid is not None:
-            grouped = np.flatnonzero(pick == lights)
-            lamp, lamp_odds = self.grid.pick_far(cell[has][grouped],
-                                                 rng.random(len(grouped)))
-            pick[grouped] = lamp
-            chosen[grouped] *= lamp_odds
-        at = np.flatnonzero(has)
-        out[at] = self._each(pick, p[at], n[at], ng[at], samples, rng) / chosen[:, None]
+        out[at] = self._each(cand[slot], p[at], n[at], ng[at], samples, rng) * (
+            wsum[at] / (k * target[slot]))[:, None]
         return out
 
     # -- emitting geometry -------------------------------------------------------------

@@ -6,9 +6,12 @@ the lamps close by give. Per cell, each lamp gets a bound of what it could give 
 (its intensity over the squared distance to the cell); the lamps whose bounds together
 are at most FAR_SHARE of the cell's total are its far lamps. A point estimates the near
 lamps one by one and the far ones as one group, each of its rays to that group picking
-one lamp in proportion to its bound (Conty & Kulla 2018 do the same with a tree). The
-bound only steers the rays: every lamp that can reach a point keeps a nonzero chance,
-so the estimate stays unbiased whether the bound is tight or not.
+one lamp in proportion to its bound (Conty & Kulla 2018 do the same with a tree).
+A point inside a gather, which samples one light, draws it from all lamps of its cell
+by their bounds, in one lookup (``pick_one``; direct.py resamples it by what the lamp
+would give the point). The bound only steers the rays: every lamp that can reach a
+point keeps a nonzero chance, so the estimate stays unbiased whether the bound is tight
+or not.
 """
 
 from __future__ import annotations
@@ -23,7 +26,10 @@ from .scene import AreaLight, SpotLight, SunLight
 CELLS = 32  # cells along the scene's longest side
 FAR_SHARE = 1.0 / 16.0  # at most this share of a cell's total bound goes to the far group
 CLOSE = 0.1  # the nearest a lamp counts as, in cell sides
-MAX_ENTRIES = 1 << 21  # most cells × lights (each a few bytes in three tables)
+MAX_ENTRIES = 1 << 21  # most cells × lights (each a few bytes in five tables)
+# the share of a one-light choice spread evenly over the lamps that reach a cell, so a
+# lamp whose bound is a poor guess there is still picked now and then
+ONE_EVEN = 0.1
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,12 @@ class LightGrid:
     far_cdf: np.ndarray
     far_odds: np.ndarray  # (cells, lights) the odds of picking each (0 if near)
     far_sides: np.ndarray  # (cells, 6) the far bound split by direction (``facing``)
+    # every lamp of a cell as one choice, for points that sample one light (inside a
+    # gather): cumulative odds as ``far_cdf`` and the odds (cells, lights), ``ONE_EVEN``
+    # of them spread evenly over the lamps that can reach the cell, the rest by bound
+    one_cdf: np.ndarray
+    one_odds: np.ndarray
+    one_total: np.ndarray  # (cells,) the sum of every lamp's bound there
 
     @classmethod
     def of(cls, lights: list, vertices: np.ndarray) -> LightGrid | None:
@@ -61,11 +73,12 @@ class LightGrid:
         sides = facing(lights, far, centre, side)
         total = far.sum(axis=1)
         odds = far / np.maximum(total, 1e-300)[:, None]
-        cdf = np.cumsum(odds, axis=1)
-        cdf[:, -1] = np.where(total > 0, 1.0, 0.0)
-        cdf += np.arange(len(cdf), dtype=float)[:, None]
-        return cls(lo, side, shape, np.ascontiguousarray(near.T), total, cdf.reshape(-1),
-                   odds, sides)
+        reaches = bound > 0
+        one = np.where(reaches, (1.0 - ONE_EVEN) * bound / np.maximum(
+            bound.sum(axis=1), 1e-300)[:, None] + ONE_EVEN / np.maximum(
+            reaches.sum(axis=1), 1)[:, None], 0.0)
+        return cls(lo, side, shape, np.ascontiguousarray(near.T), total, _rows_cdf(odds),
+                   odds, sides, _rows_cdf(one), one, bound.sum(axis=1))
 
     def cell_of(self, p: np.ndarray) -> np.ndarray:
         """(m,) the cell of each point (points outside go to the nearest cell)."""
@@ -81,10 +94,31 @@ class LightGrid:
 
     def pick_far(self, cell: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A far lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds."""
-        lights = self.far_odds.shape[1]
-        at = np.searchsorted(self.far_cdf, cell + u, side="right")
-        lamp = np.clip(at - cell * lights, 0, lights - 1)
-        return lamp, self.far_odds[cell, lamp]
+        return _pick(self.far_cdf, self.far_odds, cell, u)
+
+    def pick_one(self, cell: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Any lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds (0
+        where no lamp can reach the cell)."""
+        return _pick(self.one_cdf, self.one_odds, cell, u)
+
+
+def _rows_cdf(odds: np.ndarray) -> np.ndarray:
+    """(cells × lights,) each row's cumulative odds offset by its row number: every row
+    runs from r to r + 1 (r + 0 where it has no odds), one increasing sequence."""
+    cdf = np.cumsum(odds, axis=1)
+    cdf[:, -1] = np.where(odds.sum(axis=1) > 0, 1.0, 0.0)
+    cdf += np.arange(len(cdf), dtype=float)[:, None]
+    return cdf.reshape(-1)
+
+
+def _pick(cdf: np.ndarray, odds: np.ndarray, cell: np.ndarray, u: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """A light of each of ``cell``'s rows of ``cdf`` (see ``_rows_cdf``) by ``u``, and
+    its odds."""
+    lights = odds.shape[1]
+    at = np.searchsorted(cdf, cell + u, side="right")
+    lamp = np.clip(at - cell * lights, 0, lights - 1)
+    return lamp, odds[cell, lamp]
 
 
 def reach(light) -> tuple[float, np.ndarray, float]:

@@ -83,6 +83,28 @@ def test_a_far_lamp_is_picked_by_its_odds():
     assert np.abs(seen - want).max() < 4 * np.sqrt(want.max() / len(lamp))
 
 
+def test_any_lamp_that_reaches_a_cell_is_picked_by_its_odds():
+    """The one-light choice: every lamp whose bound there is above 0 can be picked (so
+    the estimate is unbiased), in proportion to its bound with a tenth spread evenly,
+    and a lamp that cannot reach the cell (a spot turned away) never is."""
+    lights = street_lamps()
+    grid = LightGrid.of(lights, street()[0])
+    c = grid.cell_of(np.array([[0.0, 0.0, 0.0]]))[0]
+    cell = np.full(200_000, c)
+    lamp, odds = grid.pick_one(cell, np.random.default_rng(1).random(len(cell)))
+    bound = np.array([light_grid.in_cells(x, light_grid.centres(
+        grid.lo, grid.cell, grid.shape)[c : c + 1], grid.cell)[0][0] for x in lights])
+    reaches = bound > 0
+    assert 0 < reaches.sum() < len(lights)  # the spots far away point elsewhere
+    even = light_grid.ONE_EVEN / reaches.sum()
+    want = np.where(reaches, (1 - light_grid.ONE_EVEN) * bound / bound.sum() + even, 0.0)
+    np.testing.assert_allclose(grid.one_odds[c], want)
+    np.testing.assert_allclose(odds, want[lamp])
+    seen = np.bincount(lamp, minlength=len(lights)) / len(lamp)
+    assert np.abs(seen - want).max() < 4 * np.sqrt(want.max() / len(lamp))
+    assert seen[~reaches].sum() == 0 and (seen[reaches] > 0).all()
+
+
 @pytest.mark.parametrize("one_light", [False, True])
 def test_the_grid_gives_the_same_light_for_less_work(one_light, monkeypatch):
     """With the grid, points look at a few lamps one by one and the far ones as a
@@ -152,13 +174,16 @@ def test_the_far_group_gives_the_far_lamps_light(one_light):
     want = np.where(near, 0.0, lamp).sum(axis=0)
     dl = DirectLight(engine, empty, lights, 1e-5, grid=grid)
     if one_light:
+        # one light per point picks among all lamps by the cell's odds, which the lamps
+        # under the paving dominate here (90 %: the odds know no normals), so most picks
+        # find nothing and it takes many runs to average (standard error 1 %)
         got = np.mean([dl.irradiance(p, n, n, 4, np.random.default_rng(s),
-                                     one_light=True)[:, 1] for s in range(400)], axis=0)
+                                     one_light=True)[:, 1] for s in range(4000)], axis=0)
     else:
         got = np.mean([dl._far(p, n, n, 64, np.random.default_rng(s), cell, near,
                                np.zeros(m))[:, 1] for s in range(100)], axis=0)
     assert want.mean() > 0
-    assert got.mean() == pytest.approx(want.mean(), rel=0.02)
+    assert got.mean() == pytest.approx(want.mean(), rel=0.03 if one_light else 0.02)
 
 
 def test_many_lamps_keep_the_grid_small():
