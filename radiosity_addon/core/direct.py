@@ -329,7 +329,7 @@ class DirectLight:
         f / p̂ · mean(p̂ / q). Unbiased: the target p̂ (unshadowed light plus a tenth of
         the cell's share, so never 0 for a lamp that reaches the cell) is a function of
         the lamp and the point alone. Close to picking by what every lamp gives, for
-        the cost of two unshadowed estimates instead of one per near lamp."""
+        two unshadowed estimates per point and no (lights × points) tables."""
         m, k = len(p), ONE_CANDIDATES
         cell = self.grid.cell_of(p)
         cand, q = self.grid.pick_one(np.tile(cell, k), rng.random(k * m))
@@ -339,8 +339,8 @@ class DirectLight:
         target[ok] += self._pairs_unshadowed(cand[ok], rows[ok], p, n, coarse=True)
         w = (target / np.maximum(q, 1e-300)).reshape(k, m)
         wsum = w.sum(axis=0)
-        # Keep candidate j with the odds w_j / Σ w
-        keep = (np.cumsum(w, axis=0) < (rng.random(m) * wsum)[None]).sum(axis=0)
+        # Keep candidate j with the odds w_j / Σ w (u in (0, 1]: never one of weight 0)
+        keep = (np.cumsum(w, axis=0) < ((1.0 - rng.random(m)) * wsum)[None]).sum(axis=0)
         keep = np.minimum(keep, k - 1)
         at = np.flatnonzero(wsum > 0)
         slot = keep[at] * m + at

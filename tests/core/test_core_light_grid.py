@@ -136,7 +136,8 @@ def test_the_grid_gives_the_same_light_for_less_work(one_light, monkeypatch):
                                      one_light=one_light) for s in range(runs)], axis=0)
         return got, sum(looked) / (runs * m)
 
-    runs, samples = (300, 4) if one_light else (12, 64)
+    # (one light per point: the resampled pick's spread needs the runs)
+    runs, samples = (1200, 4) if one_light else (12, 64)
     want, pairs_all = mean_light(None, runs, samples)
     got, pairs_grid = mean_light(LightGrid.of(lights, v), runs, samples)
     assert pairs_grid < 0.35 * pairs_all  # lamps looked at one by one, per point
