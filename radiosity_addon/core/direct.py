@@ -307,10 +307,9 @@ class DirectLight:
         by resampling (``_resampled``); without one (one lamp besides the suns), in
         proportion to what each would give the point unshadowed, a tenth of the odds
         spread evenly."""
-        m = len(p)
         if self.grid is not None:
             return self._resampled(p, n, ng, samples, rng)
-        lights = len(self.lights)
+        m, lights = len(p), len(self.lights)
         weight = self._unshadowed(p, n, coarse=True)  # (m, lights)
         total = weight.sum(axis=1, keepdims=True)
         odds = np.where(total > 0, 0.9 * weight / np.maximum(total, 1e-300) + 0.1 / lights,
@@ -331,10 +330,10 @@ class DirectLight:
         the lamp and the point alone. Close to picking by what every lamp gives, for
         two unshadowed estimates per point and no (lights × points) tables."""
         m, k = len(p), ONE_CANDIDATES
-        cell = self.grid.cell_of(p)
-        cand, q = self.grid.pick_one(np.tile(cell, k), rng.random(k * m))
+        cells = np.tile(self.grid.cell_of(p), k)  # candidate after candidate
+        cand, q = self.grid.pick_one(cells, rng.random(k * m))
         rows = np.tile(np.arange(m), k)
-        target = 0.1 * q * self.grid.one_total[cell][rows]
+        target = 0.1 * q * self.grid.one_total[cells]
         ok = np.flatnonzero(q > 0)  # no candidate where no lamp reaches the cell
         target[ok] += self._pairs_unshadowed(cand[ok], rows[ok], p, n, coarse=True)
         w = (target / np.maximum(q, 1e-300)).reshape(k, m)

@@ -17,6 +17,7 @@ float32: what a hit is worth is precomputed per element side.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -61,15 +62,20 @@ class HitTable:
         out[: self.sky] = values.reshape((self.sky,) + values.shape[2:])
         return out
 
+    @cached_property
+    def _back(self) -> np.ndarray:
+        """(size,) bool: the rows that are the back of a surface, or nothing."""
+        back = np.zeros(self.size, bool)
+        back[1 : self.sky : 2] = True
+        back[self.nothing] = True
+        return back
+
     def backs_only(self, rows: np.ndarray) -> np.ndarray:
         """(N,) points whose gather rays (``rows`` (N, k)) all met the back of a surface
         (or nothing): see ``hidden``."""
         if rows.shape[1] == 0:
             return np.zeros(len(rows), bool)
-        back = np.zeros(self.size, bool)
-        back[1 : self.sky : 2] = True
-        back[self.nothing] = True
-        return np.take(back, rows).all(axis=1)
+        return np.take(self._back, rows).all(axis=1)
 
 
 def hidden(backs_only: np.ndarray, direct: np.ndarray) -> np.ndarray:

@@ -74,11 +74,11 @@ class LightGrid:
         total = far.sum(axis=1)
         odds = far / np.maximum(total, 1e-300)[:, None]
         reaches = bound > 0
-        one = np.where(reaches, (1.0 - ONE_EVEN) * bound / np.maximum(
-            bound.sum(axis=1), 1e-300)[:, None] + ONE_EVEN / np.maximum(
-            reaches.sum(axis=1), 1)[:, None], 0.0)
+        every = bound.sum(axis=1)
+        one = np.where(reaches, (1.0 - ONE_EVEN) * bound / np.maximum(every, 1e-300)[:, None]
+                       + ONE_EVEN / np.maximum(reaches.sum(axis=1), 1)[:, None], 0.0)
         return cls(lo, side, shape, np.ascontiguousarray(near.T), total, _rows_cdf(odds),
-                   odds, sides, _rows_cdf(one), one, bound.sum(axis=1))
+                   odds, sides, _rows_cdf(one), one, every)
 
     def cell_of(self, p: np.ndarray) -> np.ndarray:
         """(m,) the cell of each point (points outside go to the nearest cell)."""
