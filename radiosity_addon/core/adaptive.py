@@ -12,9 +12,11 @@ the bounce light is still noisy, in a penumbra the other way round. A part stops
 the error of its mesh neighbours, relative to √(their light × the scene's mean light) as
 Cycles weighs its pixels, is below its share of the threshold: pooled, as one pair of
 estimates is a poor judge of its own spread, and not its own, which would bias it (see
-``still_noisy``). A point that never stops takes exactly the rays of a bake without
-adaptive sampling, so the threshold only ever takes rays from where they were not
-needed.
+``still_noisy``). The shadow rays' share is fixed; the gather's is what they leave of
+the threshold (``gather_allowance``), so where the shadow rays are clean the gather
+stops sooner for the same total error. A point that never stops takes exactly the
+rays of a bake without adaptive sampling, so the threshold only ever takes rays from
+where they were not needed.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def relative(variance: np.ndarray, light: np.ndarray, level: float) -> np.ndarra
 
 
 def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
-                threshold: float) -> np.ndarray:
+                threshold: float | np.ndarray) -> np.ndarray:
     """(n,) bool: the ``active`` points that go on. ``err2`` (n,) is each active point's
     squared relative error; ``edges`` (K, 2) join neighbouring points (or None).
 
@@ -64,6 +66,12 @@ def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
     per cent on a dimly lit face, measured). The neighbours' rays are their own, so
     what a point found cannot decide whether it keeps it. A point with no active
     neighbour is judged by its own error."""
+    return active & (judged(err2, active, edges) > np.square(threshold))
+
+
+def judged(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None) -> np.ndarray:
+    """(n,) each point's squared error as its ``active`` neighbours show it (the mean of
+    theirs, see ``still_noisy``); its own where it has none."""
     n = len(err2)
     own = np.where(active, err2, 0.0)
     total = np.zeros(n)
@@ -73,5 +81,14 @@ def still_noisy(err2: np.ndarray, active: np.ndarray, edges: np.ndarray | None,
         i, j = edges[both, 0], edges[both, 1]
         total = np.bincount(i, own[j], n) + np.bincount(j, own[i], n)
         count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
-    judged = np.where(count > 0, total / np.maximum(count, 1.0), own)
-    return active & (judged > threshold**2)
+    return np.where(count > 0, total / np.maximum(count, 1.0), own)
+
+
+def gather_allowance(light_err2: np.ndarray, threshold: float) -> np.ndarray:
+    """(n,) the squared error allowed to a point's gather: what its shadow rays leave of
+    threshold² (their error ``light_err2`` (n,), as the neighbours show it), never less
+    than the gather's own share. In full sun the shadow rays agree at once and the
+    gather may take the whole threshold; where they are still noisy it keeps
+    1 − LIGHT_ERROR_SHARE of it."""
+    t2 = threshold * threshold
+    return t2 - np.minimum(light_err2, LIGHT_ERROR_SHARE * t2)

@@ -17,7 +17,9 @@ import numpy as np
 from .adaptive import (
     LIGHT_ERROR_SHARE,
     MIN_PART,
+    gather_allowance,
     is_adaptive,
+    judged,
     pair_variance,
     relative,
     still_noisy,
@@ -284,14 +286,17 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
                                      share_got / np.maximum(inv_d, 1e-12), edges, reuse)
             light = luminance(lit_sum) / share_lit + luminance(seen_sum) / share_got + (
                 luminance(near.pooled(got_sum, share_got)))
+            lit_err2 = relative(var_lit, light, level)
             if st.light_samples >= MIN_PART:
-                lit = still_noisy(relative(var_lit, light, level), lit, edges,
+                lit = still_noisy(lit_err2, lit, edges,
                                   st.noise_threshold * np.sqrt(LIGHT_ERROR_SHARE))
             if st.gather_rays >= MIN_PART:
+                spare = gather_allowance(judged(lit_err2, np.ones(n, bool), edges),
+                                         st.noise_threshold)
                 bounced = still_noisy(
                     relative(var_seen + near.pooled_variance(var_got, share_got), light,
                              level),
-                    bounced, edges, st.noise_threshold * np.sqrt(1.0 - LIGHT_ERROR_SHARE))
+                    bounced, edges, np.sqrt(spare))
     hmean = share_got / np.maximum(inv_d, 1e-12)
     near = Neighbours.within(smp.position, smp.normal, hmean, edges, reuse)
     direct = lit_sum / share_lit[:, None] + seen_sum / share_got[:, None]

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from scenes import grid_quad
 
-from radiosity_addon.core.adaptive import pair_variance, relative, still_noisy
+from radiosity_addon.core.adaptive import (
+    LIGHT_ERROR_SHARE,
+    gather_allowance,
+    pair_variance,
+    relative,
+    still_noisy,
+)
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import SceneInput, SunLight
 from radiosity_addon.core.settings import BakeSettings
@@ -188,3 +194,15 @@ def test_the_rays_go_where_the_light_changes(shadowed):
     # off, every point takes all of its rays
     off = bake(sc, replace(quick, noise_threshold=0))
     assert (off.corner_passes["rays"][: 2 * 32 * 32] == 1).all()
+
+
+def test_the_gather_takes_what_the_shadow_rays_leave_of_the_threshold():
+    t = 0.02
+    share = LIGHT_ERROR_SHARE * t * t
+    light = np.array([0.0, 0.25 * share, share, 4 * share])
+    spare = gather_allowance(light, t)
+    # clean shadow rays leave the gather all of it; noisy ones its own share, no less
+    assert spare[0] == pytest.approx(t * t)
+    assert spare[-1] == pytest.approx(t * t - share) == spare[-2]
+    # between, the two parts together are held to the threshold
+    assert light[1] + spare[1] == pytest.approx(t * t)
