@@ -23,6 +23,11 @@ from .samples import element_vertex_samples
 from .scene import SceneInput
 from .tuning import Tuning
 
+# points per chunk: a vertex takes few rays, so a small chunk is mostly the fixed cost of
+# choosing its lights (with many lamps, more than its rays); twice this held 50 MB more
+# at the peak of a million triangles for no more speed
+CHUNK = 2048
+
 
 @dataclass(frozen=True)
 class Elements:
@@ -96,7 +101,7 @@ def element_direct(
             vsky[idx, side] = smp.reflectance[idx] * got.indirect  # sky seen by the gather
             backs[idx, side] = gather.hits.backs_only(got.rows)
 
-    yield from chunks.run(nv, 1024, work)
+    yield from chunks.run(nv, CHUNK, work)
     element = vdirect[mesh.tris].mean(axis=1)
     return ElementLight(vdirect, vsky, backs, element, np.zeros_like(element), 0)
 
@@ -139,7 +144,7 @@ def correct(
         )
         at_x[sl] = rho[sl] * (got.direct + got.indirect)
 
-    yield from chunks.run(len(elems), 1024, work)
+    yield from chunks.run(len(elems), CHUNK, work)
     corners = light.vertex[mesh.tris[elems], sides[:, None]]  # (K, 3, 3)
     interp = np.einsum("ek,ekc->ec", bary, corners)
     element = light.element.copy()

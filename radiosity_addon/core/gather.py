@@ -32,7 +32,7 @@ from .strata import Strata
 
 SHORT_HIT = 2.0  # gather hits nearer than this × the hit element's size get exact direct
 SHORT_HIT_SAMPLES = 2
-CONTACT_GATHER = 4  # rays of the one-bounce gather at hits on contact elements
+CONTACT_GATHER = 2  # rays of the one-bounce gather at hits on contact elements
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
 GATHER_PATTERNS = 32  # stratified direction patterns drawn per gather call
 
