@@ -127,3 +127,27 @@ def uv_sphere(radius=0.5, segments=32, rings=16, center=(0.0, 0.0, 0.0)):
     assert (np.einsum("ij,ij->i", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
                       c.mean(1) - center) > 0).all()
     return v, tris, unit
+
+
+def no_emitters():
+    """Emitters with none in them: a ``DirectLight`` of light sources alone."""
+    from radiosity_addon.core.direct import Emitters
+
+    z3 = np.zeros((0, 3))
+    return Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
+
+
+def counting_engine(corners: np.ndarray, counted: list):
+    """An Embree engine over ``corners`` (one thread) that appends to ``counted`` how
+    many rays each occlusion query casts: the shadow rays."""
+    from radiosity_addon.core.raycast import make_engine
+
+    eng = make_engine(corners, 1)
+    occluded = eng.occluded
+
+    def counting(origins, dirs, tfar):
+        counted.append(int(np.count_nonzero(tfar > 0)))
+        return occluded(origins, dirs, tfar)
+
+    eng.occluded = counting
+    return eng

@@ -21,7 +21,7 @@ from .geometry import luminance, normalize, orthonormal_frames, uniform_barycent
 from .lamps import AreaTable, LampTable, row_patterns
 from .light_grid import FAR_SHARE, LightGrid
 from .raycast import RayEngine
-from .sampling import stratified_2d
+from .sampling import pattern_count, stratified_2d
 from .scene import AreaLight, PointLight, SpotLight, SunLight
 from .strata import Strata
 
@@ -85,7 +85,7 @@ def _patterns(count: int, m: int, rng: np.random.Generator, strata: Strata | Non
     this pass's slice of the ``count``."""
     if strata is not None:
         return strata.patterns(count, LIGHT_PATTERNS, salt)
-    npat = min(m, LIGHT_PATTERNS)
+    npat = pattern_count(m, LIGHT_PATTERNS)
     return stratified_2d(count, rng, npat), rng.permutation(m) % npat
 
 
@@ -117,14 +117,20 @@ def unshadowed(light, p: np.ndarray, n: np.ndarray, coarse: bool = False) -> np.
     return LampTable.of([light]).unshadowed(np.zeros(len(p), np.int64), p, n)
 
 
-def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator,
+              share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Shadow rays for lights ``want`` (m, k) rays each: the count rounded up to a power
     of two (at most ``samples``), and the scale of its light; below 1/ROULETTE of a ray,
-    one with ROULETTE × ``want`` chance and the light divided by it; none for 0."""
+    one with ROULETTE × ``want`` chance and the light divided by it; none for 0.
+    ``share``: a pass of adaptive sampling casts this share of each count, and where
+    that is under one ray, one ray with that chance (as a pass's slice of a light's
+    pattern holds at least one point): a lamp due one ray costs one over all passes,
+    not one in each."""
     count = np.minimum(2 ** np.ceil(np.log2(np.clip(np.ceil(want), 1, samples))).astype(
         np.int64), samples)
     chance = np.minimum(ROULETTE * want, 1.0)
+    if share < 1.0:
+        chance = chance * np.minimum(count * share, 1.0)
     dim = chance < 1.0
     count[dim & (rng.random(want.shape) >= chance)] = 0
     return count, np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
@@ -197,10 +203,11 @@ class DirectLight:
         the chance (Russian roulette: unbiased), so the lamps at the far end of a level
         cost next to nothing; one that cannot reach the point at all (behind it, outside
         a spot's cone) gets none. The grid's far lamps go as one group (``_far``)."""
-        cell, near, weight = self._weights(p, n)
+        cell, near, weight, skip = self._weights(p, n)
         brightest = weight.max(axis=1, keepdims=True)
         want = samples * weight / np.maximum(brightest, 1e-300)
-        count, scale = _rays_for(want, samples, rng)
+        share = 1.0 if strata is None else strata.stop - strata.start
+        count, scale = _rays_for(want, samples, rng, share)
         out = np.zeros((len(p), 3))
         for li in np.flatnonzero(self.sun):
             for k in np.unique(count[:, li]):
@@ -219,45 +226,60 @@ class DirectLight:
                            strata.subset(rows) if strata is not None else None)
             out += _per_point(rows, e * scale[rows, which][:, None], len(p))
         if cell is not None:
-            out += self._far(p, n, ng, samples, rng, cell, near, brightest[:, 0])
+            out += self._far(p, n, ng, samples, rng, cell, skip, brightest[:, 0], share)
         return out
 
     def _weights(self, p, n, coarse: bool = False, alone: bool = True):
         """The grid cell of each point (m,), which lamps it looks at one by one
-        (lights, m) and what each of those would give it unshadowed (m, lights), 0 for
-        the others: its cell's near lamps; ``alone`` (the far group's estimate is not
-        averaged by a gather), all of them at a point where the far lamps could give
-        more than FAR_SHARE of what the brightest near one does, as there the group's
-        noise would show. Without a grid: (None, None, all of them)."""
+        (lights, m), what each of those would give it unshadowed (m, lights), 0 for
+        the others, and how many of its cell's far lamps, brightest first, are among
+        them (m,). Those are its cell's near lamps; ``alone`` (the far group's estimate
+        is not averaged by a gather), where the far lamps could give more than
+        FAR_SHARE of what the brightest near one does, as many of the brightest far
+        ones as it takes for the rest to stay under that, as there the group's noise
+        would show. Without a grid: (None, None, all of them, None)."""
         if self.grid is None:
-            return None, None, self._unshadowed(p, n, coarse)
-        cell = self.grid.cell_of(p)
-        near = self.grid.near[:, cell]
+            return None, None, self._unshadowed(p, n, coarse), None
+        grid = self.grid
+        cell = grid.cell_of(p)
+        near = grid.near[:, cell]
         weight = self._unshadowed(p, n, coarse, near)
+        skip = np.zeros(len(p), np.int64)
         if alone:
-            full = self.grid.far_facing(cell, n) > FAR_SHARE * weight.max(axis=1)
-            if full.any():
-                weight += self._unshadowed(p, n, coarse, ~near & full)
-                near = near | full
-        return cell, near, weight
+            facing = grid.far_facing(cell, n)
+            limit = FAR_SHARE * weight.max(axis=1)
+            full = np.flatnonzero(facing > limit)
+            if len(full):
+                # (the far bound's facing share taken as the same for all its lamps)
+                k = grid.looked_at(cell[full], limit[full] / facing[full])
+                skip[full] = k
+                r, j = np.nonzero(np.arange(len(self.lights))[None, :] < k[:, None])
+                add = np.zeros_like(near)
+                add[grid.far_order[cell[full[r]], j], full[r]] = True
+                add &= ~near
+                weight += self._unshadowed(p, n, coarse, add)
+                near = near | add
+        return cell, near, weight, skip
 
-    def _far(self, p, n, ng, samples, rng, cell, near, brightest):
-        """The grid's far lamps at points ``p`` that look at some of them one by one
-        (``near``) as one light: its rays counted as for a lamp whose light is the
-        group's bound, each ray to one far lamp picked by its bound, its light divided
-        by the odds (unbiased)."""
+    def _far(self, p, n, ng, samples, rng, cell, skip, brightest, share=1.0):
+        """The grid's far lamps at points ``p``, but the ``skip`` (m,) brightest of each
+        point's cell (looked at one by one), as one light: its rays counted as for a
+        lamp whose light is the group's bound, each ray to one far lamp picked by its
+        bound, its light divided by the odds (unbiased); a pass casts its ``share`` of
+        them (see ``_rays_for``)."""
         m = len(p)
-        bound = np.where(near.all(axis=0), 0.0, self.grid.far_facing(cell, n))
+        bound = self.grid.far_facing(cell, n) * self.grid.far_tail[cell, skip]
         out = np.zeros((m, 3))
         if not (bound > 0).any():
             return out
         want = samples * bound / np.maximum(np.maximum(brightest, bound), 1e-300)
-        count, scale = _rays_for(want[:, None], samples, rng)
+        count, scale = _rays_for(want[:, None], samples, rng, share)
         count, scale = count[:, 0], scale[:, 0]
+        count = np.where(count > 0, np.maximum(np.rint(count * share), 1), 0).astype(np.int64)
         ray_of = np.repeat(np.arange(m), count)  # each ray's point
         if not len(ray_of):
             return out
-        lamp, odds = self.grid.pick_far(cell[ray_of], rng.random(len(ray_of)))
+        lamp, odds = self.grid.pick_far(cell[ray_of], rng.random(len(ray_of)), skip[ray_of])
         weight = scale[ray_of] / (odds * count[ray_of])
         return _per_point(ray_of, self._each(lamp, p[ray_of], n[ray_of], ng[ray_of], 1, rng)
                           * weight[:, None], m)

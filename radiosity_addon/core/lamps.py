@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import luminance, normalize, orthonormal_frames
+from .sampling import pattern_count
 from .scene import AreaLight, PointLight, SpotLight
 from .strata import Strata
 
@@ -177,9 +178,10 @@ def row_patterns(count: int, rng: np.random.Generator, strata: Strata | None,
                  salt: np.ndarray, npat: int, build) -> tuple[np.ndarray, np.ndarray]:
     """Stratified sets for rows of different lights: with ``strata``, one table for all
     lamps and each row's own pick of it by its light's ``salt`` (so a point keeps its
-    pattern per lamp across passes); without, ``build(count, rng, npat)`` and a random
-    pick per row."""
+    pattern per lamp across passes); without, ``build(count, rng, n)`` and a random
+    pick per row (n = ``pattern_count``: at least ``npat``)."""
     if strata is None:
+        npat = pattern_count(len(salt), npat)
         return build(count, rng, npat), rng.integers(0, npat, len(salt))
     uv, _ = strata.patterns(count, npat, LAMP_SALT)
     return uv, (strata.key * (2 * salt + 3) + salt) % npat

@@ -39,10 +39,13 @@ class LightGrid:
     shape: tuple[int, int, int]
     near: np.ndarray  # (lights, cells) bool: looked at one by one in that cell
     far_bound: np.ndarray  # (cells,) what the far lamps could give there together
-    # (cells × lights,) the cumulative odds of picking each far lamp, row by row, each
-    # row offset by its cell: every row runs from 0 to 1, so they are one increasing
-    # sequence, searched for all points at once
+    far_order: np.ndarray  # (cells, lights) the far lamps of each cell, brightest first
+    # (cells × lights,) the cumulative odds of picking each far lamp in that order, row
+    # by row, each row offset by its cell: every row runs from 0 to 1, so they are one
+    # increasing sequence, searched for all points at once
     far_cdf: np.ndarray
+    # (cells, lights + 1) float32: the share of the far bound in the ranks from k on
+    far_tail: np.ndarray
     far_odds: np.ndarray  # (cells, lights) the odds of picking each (0 if near)
     far_sides: np.ndarray  # (cells, 6) the far bound split by direction (``facing``)
     # every lamp of a cell as one choice, for points that sample one light (inside a
@@ -73,12 +76,16 @@ class LightGrid:
         sides = facing(lights, far, centre, side)
         total = far.sum(axis=1)
         odds = far / np.maximum(total, 1e-300)[:, None]
+        order = np.argsort(-far, axis=1, kind="stable").astype(np.int32)
+        ranked = np.take_along_axis(odds, order, axis=1)
+        tail = np.zeros((len(far), len(lights) + 1), np.float32)
+        tail[:, :-1] = np.cumsum(ranked[:, ::-1], axis=1)[:, ::-1]
         reaches = bound > 0
         every = bound.sum(axis=1)
         one = np.where(reaches, (1.0 - ONE_EVEN) * bound / np.maximum(every, 1e-300)[:, None]
                        + ONE_EVEN / np.maximum(reaches.sum(axis=1), 1)[:, None], 0.0)
-        return cls(lo, side, shape, np.ascontiguousarray(near.T), total, _rows_cdf(odds),
-                   odds, sides, _rows_cdf(one), one, every)
+        return cls(lo, side, shape, np.ascontiguousarray(near.T), total, order,
+                   _rows_cdf(ranked), tail, odds, sides, _rows_cdf(one), one, every)
 
     def cell_of(self, p: np.ndarray) -> np.ndarray:
         """(m,) the cell of each point (points outside go to the nearest cell)."""
@@ -92,9 +99,24 @@ class LightGrid:
         return (np.einsum("ij,ij->i", np.maximum(n, 0.0), a[:, :3])
                 + np.einsum("ij,ij->i", np.maximum(-n, 0.0), a[:, 3:]))
 
-    def pick_far(self, cell: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """A far lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds."""
-        return _pick(self.far_cdf, self.far_odds, cell, u)
+    def pick_far(self, cell: np.ndarray, u: np.ndarray, skip: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """A far lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds;
+        ``skip`` (m,): among the cell's far lamps but its ``skip`` brightest (which the
+        point looks at one by one, see ``looked_at``)."""
+        lowest, rest = 0, 1.0
+        if skip is not None:
+            lowest, rest = skip, self.far_tail[cell, skip].astype(float)
+            u = 1.0 - rest + u * rest  # into the ranks from ``skip`` on
+        lamp = self.far_order[cell, _rank(self.far_cdf, self.far_odds.shape[1], cell, u,
+                                          lowest)]
+        return lamp, self.far_odds[cell, lamp] / np.maximum(rest, 1e-300)
+
+    def looked_at(self, cell: np.ndarray, share: np.ndarray) -> np.ndarray:
+        """(m,) how many of the brightest far lamps of each ``cell`` a point must look
+        at one by one for the rest to hold at most ``share`` (m,) of the cell's far
+        bound: the fewest k with far_tail[cell, k] <= share."""
+        return (self.far_tail[cell] > np.asarray(share, np.float32)[:, None]).sum(axis=1)
 
     def pick_one(self, cell: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Any lamp for each of ``cell`` (m,) by uniform ``u`` (m,), and its odds (0
@@ -115,10 +137,16 @@ def _pick(cdf: np.ndarray, odds: np.ndarray, cell: np.ndarray, u: np.ndarray
           ) -> tuple[np.ndarray, np.ndarray]:
     """A light of each of ``cell``'s rows of ``cdf`` (see ``_rows_cdf``) by ``u``, and
     its odds."""
-    lights = odds.shape[1]
-    at = np.searchsorted(cdf, cell + u, side="right")
-    lamp = np.clip(at - cell * lights, 0, lights - 1)
+    lamp = _rank(cdf, odds.shape[1], cell, u)
     return lamp, odds[cell, lamp]
+
+
+def _rank(cdf: np.ndarray, lights: int, cell: np.ndarray, u: np.ndarray, lowest=0
+          ) -> np.ndarray:
+    """The place in each of ``cell``'s rows of ``cdf`` (see ``_rows_cdf``) where ``u``
+    falls, no lower than ``lowest``."""
+    at = np.searchsorted(cdf, cell + u, side="right")
+    return np.clip(at - cell * lights, lowest, lights - 1)
 
 
 def reach(light) -> tuple[float, np.ndarray, float]:

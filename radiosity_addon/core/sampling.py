@@ -41,6 +41,17 @@ def to_world(local: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> 
     return local[..., 0:1] * t + local[..., 1:2] * s + local[..., 2:3] * n
 
 
+POINTS_PER_PATTERN = 16  # points of a call that share one stratified pattern, at most
+
+
+def pattern_count(m: int, least: int) -> int:
+    """Stratified patterns to draw for a call of ``m`` points: at least ``least``, no
+    fewer than one per POINTS_PER_PATTERN points, at most ``m``. Points that share a
+    pattern share its error, and an average over many of them (a gather over element
+    vertices) keeps it: a bigger call must not mean more points per pattern."""
+    return max(1, min(m, max(least, -(-m // POINTS_PER_PATTERN))))
+
+
 def cosine_directions(
     n: np.ndarray, count: int, rng: np.random.Generator, patterns: int, strata=None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -58,7 +69,7 @@ def cosine_directions(
         loc = np.take(cosine_hemisphere(uv).astype(np.float32), pick, axis=0)
         phi = strata.turn()
     else:
-        npat = min(m, patterns)
+        npat = pattern_count(m, patterns)
         local = cosine_hemisphere(stratified_2d(count, rng, npat)).astype(np.float32)
         loc = np.take(local, rng.permutation(m) % npat, axis=0)
         phi = rng.random(m) * 2 * np.pi

@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scenes import grid_quad, uv_sphere
+from scenes import counting_engine, grid_quad, no_emitters, uv_sphere
 
 from radiosity_addon.core.job import bake
 from radiosity_addon.core.scene import AreaLight, PointLight, SceneInput, SpotLight, SunLight
@@ -234,15 +234,13 @@ def test_element_output_gathers_at_the_refined_vertices():
 def light_past_an_edge(light, h, x, seed):
     """Irradiance from ``light`` at receivers (x, 0, 0) facing up, under a half-plane
     x < 0 at height h (nothing else in the scene), 4096 samples each."""
-    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.direct import DirectLight
     from radiosity_addon.core.raycast import make_engine
 
     blocker = np.array(
         [[[-50, -50, h], [0, -50, h], [0, 50, h]], [[-50, -50, h], [0, 50, h], [-50, 50, h]]]
     )
-    z3 = np.zeros((0, 3))
-    none = Emitters.from_elements(np.zeros((0, 3, 3)), z3, np.zeros(0), z3)
-    direct = DirectLight(make_engine(blocker), none, [light], 1e-6)
+    direct = DirectLight(make_engine(blocker), no_emitters(), [light], 1e-6)
     p = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
     up = np.tile([0.0, 0.0, 1.0], (len(x), 1))
     return direct.irradiance(p, up, up, 4096, np.random.default_rng(seed))[:, 0]
@@ -441,7 +439,6 @@ def test_lamps_that_cannot_reach_a_point_or_are_far_cost_next_to_nothing():
     (a ten-thousandth of its light each): the far ones take a shadow ray now and then,
     their light scaled up by the odds, the ones below none; the light is the same."""
     from radiosity_addon.core.direct import DirectLight, Emitters
-    from radiosity_addon.core.raycast import make_engine
 
     sc = floor(size=2.0, cuts=8)
     near = PointLight(np.array([0.0, 0.0, 1.0]), np.array([10.0, 10.0, 10.0]), radius=0.1)
@@ -451,18 +448,6 @@ def test_lamps_that_cannot_reach_a_point_or_are_far_cost_next_to_nothing():
            for y in np.linspace(-50, 50, 40)]
     corners = sc.vertices[sc.triangles]
     counted = []
-
-    def engine():
-        eng = make_engine(corners, 1)
-        occluded = eng.occluded
-
-        def counting(origins, dirs, tfar):
-            counted.append(int(np.count_nonzero(tfar > 0)))
-            return occluded(origins, dirs, tfar)
-
-        eng.occluded = counting
-        return eng
-
     empty = Emitters.from_elements(corners, np.tile([0.0, 0.0, 1.0], (len(corners), 1)),
                                    np.ones(len(corners)), np.zeros((len(corners), 3)))
     p = np.column_stack([np.linspace(-0.9, 0.9, 500), np.zeros(500), np.full(500, 1e-4)])
@@ -470,7 +455,7 @@ def test_lamps_that_cannot_reach_a_point_or_are_far_cost_next_to_nothing():
     e = {}
     for lights in ([near], [near, *below, *far]):
         counted.clear()
-        dl = DirectLight(engine(), empty, lights, 1e-5)
+        dl = DirectLight(counting_engine(corners, counted), empty, lights, 1e-5)
         e[len(lights)] = (np.mean([dl.irradiance(p, up, up, 64, np.random.default_rng(s))
                                    for s in range(20)], axis=0), sum(counted) / 20)
     (one, rays_one), (many, rays_many) = e[1], e[81]
@@ -486,7 +471,7 @@ def test_one_light_per_point_is_unbiased():
     """Inside a gather (hits re-evaluated exactly) each point samples one light source,
     picked by what each would give it: on average the same light as sampling them all,
     including a lamp the pick's estimate gives nothing (a spot aimed away)."""
-    from radiosity_addon.core.direct import DirectLight, Emitters
+    from radiosity_addon.core.direct import DirectLight
     from radiosity_addon.core.raycast import make_engine
 
     sc = floor(size=4.0, cuts=8)
@@ -504,8 +489,7 @@ def test_one_light_per_point_is_unbiased():
         SpotLight(np.array([0.0, -1.0, 0.6]), np.array([0.0, 0.0, -1.0]),
                   np.array([2.0, 2.0, 0.5]), np.cos(np.radians(20)), 0.2),
     ]
-    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
-                                   np.zeros((0, 3)))
+    empty = no_emitters()
     dl = DirectLight(engine, empty, lights, 1e-5)
     rng = np.random.default_rng(1)
     p = np.c_[rng.uniform(-1.8, 1.8, (400, 2)), np.zeros(400)]
@@ -516,3 +500,84 @@ def test_one_light_per_point_is_unbiased():
     assert got.sum(axis=0) == pytest.approx(want.sum(axis=0), rel=0.01)
     lit = want[:, 0] > 0.1 * want[:, 0].max()
     assert np.median(np.abs(got[lit, 0] / want[lit, 0] - 1)) < 0.05
+
+
+def test_points_of_one_call_share_a_pattern_with_few_others():
+    """A call draws a stratified pattern per POINTS_PER_PATTERN points (at least a few
+    dozen): points that share one share its error, and what averages many points of a
+    call (a gather over element vertices) keeps it. The mean over a big call of a soft
+    sun on an open floor, where only the pattern differs from point to point, is then as
+    clean as its patterns are many."""
+    from radiosity_addon.core.direct import DirectLight
+    from radiosity_addon.core.raycast import make_engine
+    from radiosity_addon.core.sampling import POINTS_PER_PATTERN, pattern_count
+
+    assert pattern_count(10, 64) == 10 and pattern_count(1000, 64) == 64
+    assert pattern_count(8192, 64) == 8192 // POINTS_PER_PATTERN
+    sc = floor(size=4.0, cuts=2)
+    engine = make_engine(sc.vertices[sc.triangles].astype(np.float32), 2)
+    tilt = np.array([0.0, 0.6, 0.8])
+    empty = no_emitters()
+    dl = DirectLight(engine, empty, [SunLight(tilt, np.ones(3), angle=np.radians(60))],
+                     1e-5)
+    m = 8192
+    rng = np.random.default_rng(3)
+    p = np.c_[rng.uniform(-1.5, 1.5, (m, 2)), np.zeros(m)]
+    n = np.tile([0.0, 0.0, 1.0], (m, 1))
+    runs = np.array([dl.irradiance(p, n, n, 16, np.random.default_rng(s))[:, 0]
+                     for s in range(40)])
+    spread = runs.std(axis=1).mean()  # one point's error: its pattern's
+    assert spread > 0.01 * runs.mean()
+    # each mean over the call has the error of its patterns' mean
+    assert runs.mean(axis=1).std() < 1.5 * spread / np.sqrt(m / POINTS_PER_PATTERN)
+
+
+def test_a_lamp_due_one_ray_takes_it_once_over_the_passes():
+    """Adaptive sampling casts a point's shadow rays in passes, each a share of the
+    rays. A lamp due one ray at a point would get one in each of five passes (a slice
+    holds at least one point of the lamp's pattern); it gets one with the pass's share
+    as its odds instead, its light divided by them: one ray over all the passes, and
+    the passes' weighted mean still the light."""
+    from radiosity_addon.core.direct import DirectLight
+    from radiosity_addon.core.strata import Strata
+    from radiosity_addon.core.tuning import Tuning
+
+    sc = floor(size=2.0, cuts=4)
+    corners = sc.vertices[sc.triangles]
+    main = PointLight(np.array([0.0, 0.0, 1.0]), np.array([10.0, 10.0, 10.0]))
+    angle = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+    # each about 1/2,000 of the main lamp's light on the floor: due one of 1,024 rays
+    dim = [PointLight(np.array([30 * np.cos(a), 30 * np.sin(a), 10.0]),
+                      np.array([12.0, 12.0, 12.0]), radius=0.1) for a in angle]
+    counted = []
+    eng = counting_engine(corners, counted)
+    empty = no_emitters()
+    m = 400
+    rng = np.random.default_rng(4)
+    p = np.c_[rng.uniform(-0.9, 0.9, (m, 2)), np.full(m, 1e-4)]
+    up = np.tile([0.0, 0.0, 1.0], (m, 1))
+    bounds = Tuning().adaptive_passes
+    got = {}
+    for lights in ([main], [main, *dim]):
+        dl = DirectLight(eng, empty, lights, 1e-5)
+        counted.clear()
+        once = [dl.irradiance(p, up, up, 1024, np.random.default_rng(s)) for s in range(5)]
+        rays_once = sum(counted) / 5
+        counted.clear()
+        passed = []
+        for s in range(20):
+            strata = Strata(s, 0.0, 0.0, np.random.default_rng(s).integers(0, 2**62, m))
+            passed.append(sum((b - a) * dl.irradiance(
+                p, up, up, 1024, np.random.default_rng(100 + s),
+                strata=strata.with_slice(a, b))
+                for a, b in zip(bounds[:-1], bounds[1:], strict=True)))
+        got[len(lights)] = np.mean(once, axis=0), rays_once, np.mean(passed, axis=0), (
+            sum(counted) / 20)
+    (one, one_rays, one_passed, one_passed_rays) = got[1]
+    (all_, all_rays, all_passed, all_passed_rays) = got[21]
+    dim_rays = all_rays - one_rays  # the dim lamps' rays in one call with every ray
+    assert dim_rays == 20 * m  # (one per lamp and point)
+    assert all_passed_rays - one_passed_rays < 1.2 * dim_rays
+    dim_light = all_[:, 0] - one[:, 0]
+    assert np.mean(all_passed[:, 0] - one_passed[:, 0]) == pytest.approx(
+        dim_light.mean(), rel=0.03)

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from scenes import grid_quad
+from scenes import grid_quad, no_emitters
 
 from radiosity_addon.core import light_grid
-from radiosity_addon.core.direct import DirectLight, Emitters, unshadowed
+from radiosity_addon.core.direct import DirectLight, unshadowed
 from radiosity_addon.core.lamps import LampTable
 from radiosity_addon.core.light_grid import LightGrid
 from radiosity_addon.core.raycast import make_engine
@@ -114,8 +114,7 @@ def test_the_grid_gives_the_same_light_for_less_work(one_light, monkeypatch):
     lights = street_lamps()
     v, corners = street()
     engine = make_engine(corners.astype(np.float32), 1)
-    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
-                                   np.zeros((0, 3)))
+    empty = no_emitters()
     rng = np.random.default_rng(5)
     m = 600
     p = np.c_[rng.uniform(-STREET / 2, STREET / 2, m), rng.uniform(-4, 4, m), np.zeros(m)]
@@ -158,8 +157,7 @@ def test_the_far_group_gives_the_far_lamps_light(one_light):
     v, corners = street()
     grid = LightGrid.of(lights, v)
     engine = make_engine(corners.astype(np.float32), 1)
-    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
-                                   np.zeros((0, 3)))
+    empty = no_emitters()
     rng = np.random.default_rng(2)
     m = 300
     p = np.c_[rng.uniform(-STREET / 2 + 3, -STREET / 2 + 9, m), rng.uniform(-1.5, 1.5, m),
@@ -181,8 +179,19 @@ def test_the_far_group_gives_the_far_lamps_light(one_light):
         got = np.mean([dl.irradiance(p, n, n, 4, np.random.default_rng(s),
                                      one_light=True)[:, 1] for s in range(4000)], axis=0)
     else:
-        got = np.mean([dl._far(p, n, n, 64, np.random.default_rng(s), cell, near,
-                               np.zeros(m))[:, 1] for s in range(100)], axis=0)
+        got = np.mean([dl._far(p, n, n, 64, np.random.default_rng(s), cell,
+                               np.zeros(m, np.int64), np.zeros(m))[:, 1] for s in range(100)],
+                      axis=0)
+        # a point that looks at its cell's two brightest far lamps one by one: the
+        # group, from the rest of them, gives the rest of their light
+        skip = np.full(m, 2)
+        top = grid.far_order[cell, :2].T  # (2, m)
+        assert not np.take_along_axis(near, top, axis=0).any()
+        rest = np.mean([dl._far(p, n, n, 64, np.random.default_rng(s), cell, skip,
+                                np.zeros(m))[:, 1] for s in range(100)], axis=0)
+        alone = np.take_along_axis(lamp, top, axis=0).sum(axis=0)
+        assert 0.01 * want.mean() < rest.mean() < 0.95 * want.mean()
+        assert (rest + alone).mean() == pytest.approx(want.mean(), rel=0.02)
     assert want.mean() > 0
     assert got.mean() == pytest.approx(want.mean(), rel=0.03 if one_light else 0.02)
 
@@ -215,8 +224,7 @@ def test_points_no_lamp_reaches_get_no_light_not_nan(one_light):
     grid = LightGrid.of(lights, v)
     assert grid is not None and not grid.near.any(axis=0).all()  # some cells look at none
     engine = make_engine(v[t].astype(np.float32), 1)
-    empty = Emitters.from_elements(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
-                                   np.zeros((0, 3)))
+    empty = no_emitters()
     dl = DirectLight(engine, empty, lights, 1e-5, grid=grid)
     rng = np.random.default_rng(1)
     near_spot = rng.uniform(-2, 2, (400, 2))  # half of them under the spot turned down
