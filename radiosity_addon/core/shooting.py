@@ -81,6 +81,9 @@ class Shooter:
         self.initial_power = 0.0
         self._power: float | None = 0.0  # unshot_power(), None when it must be summed again
         self._unshot_w = np.zeros((e, 2))  # luminance power ΔL·A of each side, kept current
+        # the same summed per patch side (P, 2), kept current as shots zero and land it:
+        # summing the elements' again for each batch cost more than the batch at 1M
+        self._patch_w = np.zeros((npatch, 2))
         self._pool: ThreadPoolExecutor | None = None  # workers that build, cast and sum parts
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
         self.overall_reflectance = 1.0 / (1.0 - np.clip(rho_area, 0.0, 0.999))
@@ -100,6 +103,7 @@ class Shooter:
             self.L += side_radiance
         self.unshot += side_radiance
         self._unshot_w = luminance(self.unshot) * self.mesh.area[:, None]
+        self._patch_w = self._summed_patch_power()
         self._power = None
         self.initial_power = self.unshot_power()
 
@@ -112,6 +116,9 @@ class Shooter:
 
     def patch_power(self) -> np.ndarray:
         """(P, 2) unshot power ΔL·A of each patch side."""
+        return self._patch_w.copy()
+
+    def _summed_patch_power(self) -> np.ndarray:
         w = self._unshot_w
         np_ = len(self.patch_area)
         return np.stack([np.bincount(self.mesh.patch, w[:, s], minlength=np_) for s in range(2)], 1)
@@ -201,17 +208,18 @@ class Shooter:
         if self.unshot is not None:
             self._ambient = self.ambient()
             self.unshot_power()  # kept in _power
-            self.unshot = self._unshot_w = None
+            self.unshot = self._unshot_w = self._patch_w = None
         self._axes32 = self._gain = self._gain2 = self._power_gain = None
         self._normal32 = self._rho_w = self._order = self._start = None
 
     def _plan(self) -> list[tuple[int, int, int]]:
         """(patch side key = 2·patch + side, hemi-cubes, resolution) of the next batch."""
-        flat = self.patch_power().reshape(-1)
-        if not flat.size or flat.max() <= 0:
+        flat = self._patch_w.reshape(-1)
+        # a batch takes at most this many shots (each casts one cube of the least rays)
+        most = -(-BATCH_RAYS // ray_count(int(self._levels.min()))) + 1
+        order = _largest_first(flat, most)
+        if not len(order):
             return []
-        order = np.argsort(-flat, kind="stable")
-        order = order[flat[order] > 0]
         power = flat[order]
         share = MAX_HEMICUBES * power / max(self.initial_power, power[0])
         full = share >= 1.0
@@ -240,10 +248,11 @@ class Shooter:
     def _zero(self, shots: list) -> None:
         """Every element side of every chosen patch side has shot its light."""
         for part in shots:
-            for _, (elems, esides, _, _) in part:
+            for group, (elems, esides, _, _) in part:
                 slot = 2 * elems + esides
                 self.unshot.reshape(-1, 3)[slot] = 0.0
                 self._unshot_w.reshape(-1)[slot] = 0.0
+                self._patch_w.reshape(-1)[group[1]] = 0.0
 
     def _unshot_of(self, keys: np.ndarray):
         """The elements of patch sides ``keys``, their sides, key index, and unshot flux."""
@@ -271,13 +280,14 @@ class Shooter:
         en = np.take(energy, ok[good], axis=0)
         # RGB energy per element side (one bincount: no sort)
         nslot = 2 * len(self.mesh)
-        flux = sum_rows(slot, en, nslot)
         if nslot <= BATCH_RAYS:  # a part reaches a good share of all sides
             # reflected here, on the worker, with the power it adds: landing is three adds
-            f = flux.reshape(-1, 2, 3)
+            f = sum_rows(slot, en, nslot).reshape(-1, 2, 3)
             return None, (f * self._gain2, np.einsum("esc,esc->es", f, self._power_gain))
-        hit = np.flatnonzero(np.bincount(slot, minlength=nslot))
-        f = flux[hit]
+        # few of many sides are hit: sum over the sides hit alone (a sort of this part's
+        # rays), not over every side of the mesh (bincounts as long as the mesh, per part)
+        hit, inv = np.unique(slot, return_inverse=True)
+        f = sum_rows(inv, en, len(hit))
         e = hit // 2
         return hit, (f * self._gain.reshape(-1, 3)[e], np.einsum("kc,kc->k", f, self._rho_w[e]))
 
@@ -371,10 +381,23 @@ class Shooter:
             self.L += dl
             self.unshot += dl
             self._unshot_w += dw  # luminance is linear: the power of the new unshot light
+            self._patch_w = self._summed_patch_power()
             return
         self.L.reshape(-1, 3)[hit] += dl
         self.unshot.reshape(-1, 3)[hit] += dl
         self._unshot_w.reshape(-1)[hit] += dw
+        np.add.at(self._patch_w.reshape(-1), 2 * self.mesh.patch[hit // 2] + hit % 2, dw)
+
+
+def _largest_first(flat: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the positive entries of ``flat``, largest first and ties in index
+    order (a stable sort's), cut to the ``k`` largest and their ties: the head of a
+    sort of all of them, without sorting them all."""
+    pos = np.flatnonzero(flat > 0)
+    if len(pos) > k:
+        kth = np.partition(flat[pos], len(pos) - k)[len(pos) - k]  # the k-th largest
+        pos = pos[flat[pos] >= kth]
+    return pos[np.argsort(-flat[pos], kind="stable")]
 
 
 def _parts(plan: list[tuple[int, int, int]], count: int) -> list[list[tuple]]:

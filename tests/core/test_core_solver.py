@@ -74,6 +74,41 @@ def test_energy_is_conserved_in_a_closed_box():
     assert incident == pytest.approx(emitted, rel=0.02)
 
 
+
+def test_a_mesh_larger_than_a_batch_conserves_energy_and_keeps_its_patch_power():
+    """Over 2 × BATCH_RAYS element sides a part sums only the sides it hits and the
+    patches' unshot power is kept as shots zero and land it (not summed again per
+    batch): nothing is lost, and the running sums stay the elements' own."""
+    from radiosity_addon.core.shooting import BATCH_RAYS
+
+    sc = closed_box(cuts=2, rho=0.5, emission=0.0)
+    sc.emission = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 10.0]])
+    sc.reflectance = np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5]])
+    sc.tri_material = np.zeros(len(sc.triangles), np.int64)
+    sc.tri_material[:2] = 1  # a quarter of the floor emits
+    job = BakeJob(sc, BakeSettings(max_element_size=0.012, refinement_passes=0,
+                                   convergence=1e-3, gather_rays=16, light_samples=16))
+    while job.stage != "shooting":
+        job.step(0.05)
+    sh = job.shooter
+    assert 2 * len(job.elements.mesh) > BATCH_RAYS
+    for _ in range(5):
+        sh.shoot_batch()
+        np.testing.assert_allclose(sh.patch_power(), sh._summed_patch_power(),
+                                   rtol=1e-9, atol=1e-12 * sh.initial_power)
+    while sh.shoot_batch() and sh.unshot_power() > 1e-4 * sh.initial_power:
+        pass
+    m, rho = job.elements.mesh, job.elements.reflectance
+    emit = job.elements.emission
+    incident = (np.pi * job.light.element[:, 0] / rho * m.area[:, None]).sum(0)
+    # what arrived is absorbed ((1 - ρ) of all that ever arrived, π L A / ρ) or still
+    # unshot (closed: nothing escapes)
+    absorbed = (np.pi * sh.L[:, 0] * (1 - rho) / rho * m.area[:, None]).sum(0)
+    unshot = (np.pi * sh.unshot[:, 0] * m.area[:, None]).sum(0)
+    assert emit.max() > 0
+    assert absorbed + unshot == pytest.approx(incident, rel=0.005)
+    job.close()
+
 def small_room():
     """Open-fronted box, red and green sides, a ceiling emitter: small enough to gather."""
     s = 1.0
@@ -291,3 +326,19 @@ def test_ray_count_is_every_ray_the_engines_cast():
                engine_factory=Counted)
     assert res.stats["refine_rays"] > 0
     assert res.stats["rays"] == sum(seen)
+
+
+def test_the_batch_plan_is_the_head_of_a_full_sort():
+    """The next batch's patch sides are taken from the largest few (a partition), in the
+    order a stable sort of all of them gives: ties by index, zeros never."""
+    from radiosity_addon.core.shooting import _largest_first
+
+    rng = np.random.default_rng(2)
+    flat = rng.choice([0.0, 0.5, 1.0, 2.0, 3.0], 5000) * rng.choice([1.0, 1.0, 0.0], 5000)
+    full = np.argsort(-flat, kind="stable")
+    full = full[flat[full] > 0]
+    for k in (1, 7, 300, 10_000):
+        head = _largest_first(flat, k)
+        assert len(head) >= min(k, len(full))
+        np.testing.assert_array_equal(head, full[: len(head)])
+    assert len(_largest_first(np.zeros(10), 3)) == 0
