@@ -203,63 +203,76 @@ class DirectLight:
         the chance (Russian roulette: unbiased), so the lamps at the far end of a level
         cost next to nothing; one that cannot reach the point at all (behind it, outside
         a spot's cone) gets none. The grid's far lamps go as one group (``_far``)."""
-        cell, near, weight, skip = self._weights(p, n)
-        brightest = weight.max(axis=1, keepdims=True)
-        want = samples * weight / np.maximum(brightest, 1e-300)
+        m = len(p)
+        cell, which, rows, weight, skip = self._pairs(p, n)
+        # (lists of (light, point) pairs, not (points, lights) tables: a point of a level
+        # looks at a few of its many lamps, and tables cost every lamp at every point)
+        brightest = np.zeros(m)
+        np.maximum.at(brightest, rows, weight)
+        want = samples * weight / np.maximum(brightest[rows], 1e-300)
         share = 1.0 if strata is None else strata.stop - strata.start
         count, scale = _rays_for(want, samples, rng, share)
-        out = np.zeros((len(p), 3))
+        cast = np.flatnonzero(count > 0)
+        which, rows, count, scale = which[cast], rows[cast], count[cast], scale[cast]
+        out = np.zeros((m, 3))
+        sun = self.sun[which]
         for li in np.flatnonzero(self.sun):
-            for k in np.unique(count[:, li]):
-                if k == 0:
-                    continue
-                idx = np.flatnonzero(count[:, li] == k)
+            mine = which == li
+            for k in np.unique(count[mine]):
+                sel = np.flatnonzero(mine & (count == k))
+                idx = rows[sel]
                 e = self._light(li, p[idx], n[idx], ng[idx], int(k), rng,
                                 strata.subset(idx) if strata is not None else None)
-                out[idx] += e * scale[idx, li][:, None]
+                out[idx] += e * scale[sel][:, None]
         # the other lights that take k rays at a point: all in one call
-        for k in np.unique(count[:, ~self.sun]):
-            if k == 0:
-                continue
-            rows, which = np.nonzero((count == k) & ~self.sun)
-            e = self._each(which, p[rows], n[rows], ng[rows], int(k), rng,
-                           strata.subset(rows) if strata is not None else None)
-            out += _per_point(rows, e * scale[rows, which][:, None], len(p))
+        for k in np.unique(count[~sun]):
+            sel = np.flatnonzero(~sun & (count == k))
+            r = rows[sel]
+            e = self._each(which[sel], p[r], n[r], ng[r], int(k), rng,
+                           strata.subset(r) if strata is not None else None)
+            out += _per_point(r, e * scale[sel][:, None], m)
         if cell is not None:
-            out += self._far(p, n, ng, samples, rng, cell, skip, brightest[:, 0], share)
+            out += self._far(p, n, ng, samples, rng, cell, skip, brightest, share)
         return out
 
-    def _weights(self, p, n, coarse: bool = False, alone: bool = True):
-        """The grid cell of each point (m,), which lamps it looks at one by one
-        (lights, m), what each of those would give it unshadowed (m, lights), 0 for
-        the others, and how many of its cell's far lamps, brightest first, are among
-        them (m,). Those are its cell's near lamps; ``alone`` (the far group's estimate
-        is not averaged by a gather), where the far lamps could give more than
-        FAR_SHARE of what the brightest near one does, as many of the brightest far
-        ones as it takes for the rest to stay under that, as there the group's noise
-        would show. Without a grid: (None, None, all of them, None)."""
+    def _pairs(self, p, n, coarse: bool = False, alone: bool = True):
+        """The grid cell of each point (m,); the (light, point) pairs it looks at one by
+        one, ``which`` and ``rows`` (r,), and what each would give unshadowed (r,); and
+        how many of its cell's far lamps, brightest first, are among them (m,). Those are
+        its cell's near lamps; ``alone`` (the far group's estimate is not averaged by a
+        gather), where the far lamps could give more than FAR_SHARE of what the brightest
+        near one does, as many of the brightest far ones as it takes for the rest to stay
+        under that, as there the group's noise would show. Without a grid: (None, every
+        pair, their light, None)."""
+        m, lights = len(p), len(self.lights)
         if self.grid is None:
-            return None, None, self._unshadowed(p, n, coarse), None
+            which, rows = np.repeat(np.arange(lights), m), np.tile(np.arange(m), lights)
+            return None, which, rows, self._pairs_unshadowed(which, rows, p, n, coarse), None
         grid = self.grid
         cell = grid.cell_of(p)
         near = grid.near[:, cell]
-        weight = self._unshadowed(p, n, coarse, near)
-        skip = np.zeros(len(p), np.int64)
+        which, rows = np.nonzero(near)
+        weight = self._pairs_unshadowed(which, rows, p, n, coarse)
+        skip = np.zeros(m, np.int64)
         if alone:
             facing = grid.far_facing(cell, n)
-            limit = FAR_SHARE * weight.max(axis=1)
+            limit = np.zeros(m)
+            np.maximum.at(limit, rows, weight)
+            limit *= FAR_SHARE
             full = np.flatnonzero(facing > limit)
             if len(full):
                 # (the far bound's facing share taken as the same for all its lamps)
                 k = grid.looked_at(cell[full], limit[full] / facing[full])
                 skip[full] = k
-                r, j = np.nonzero(np.arange(len(self.lights))[None, :] < k[:, None])
-                add = np.zeros_like(near)
-                add[grid.far_order[cell[full[r]], j], full[r]] = True
-                add &= ~near
-                weight += self._unshadowed(p, n, coarse, add)
-                near = near | add
-        return cell, near, weight, skip
+                r, j = np.nonzero(np.arange(lights)[None, :] < k[:, None])
+                lamp, at = grid.far_order[cell[full[r]], j], full[r]
+                new = ~near[lamp, at]
+                lamp, at = lamp[new].astype(np.int64), at[new]
+                which = np.concatenate([which, lamp])
+                rows = np.concatenate([rows, at])
+                weight = np.concatenate([weight, self._pairs_unshadowed(lamp, at, p, n,
+                                                                        coarse)])
+        return cell, which, rows, weight, skip
 
     def _far(self, p, n, ng, samples, rng, cell, skip, brightest, share=1.0):
         """The grid's far lamps at points ``p``, but the ``skip`` (m,) brightest of each
