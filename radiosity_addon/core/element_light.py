@@ -139,8 +139,8 @@ def correct(
 
     def work(sl: slice, rng: np.random.Generator) -> None:
         got = gather.gather(
-            x[sl], nrm[sl], nrm[sl], tuning.correction_gather_rays,
-            tuning.correction_light_samples, rng,
+            x[sl], nrm[sl], nrm[sl], tuning.element_gather_rays,
+            tuning.element_light_samples, rng,
         )
         at_x[sl] = rho[sl] * (got.direct + got.indirect)
 

@@ -26,11 +26,6 @@ class Tuning:
     element_gather_rays: int = 32
     # relative spread of an element's vertex direct light that earns an area correction
     element_spread: float = 0.1
-    # shadow rays and gather rays at the one point of an uneven element that corrects it:
-    # fewer than at its vertices, as what sees the element solution sees many elements
-    # and averages their corrections' noise (bench/README.md)
-    correction_light_samples: int = 8
-    correction_gather_rays: int = 16
     # peak memory a bake adds: per element the scene needs before refinement (refinement
     # grows them), plus the chunks in flight; for the estimate shown before a bake
     # (fitted to measured peaks, bench/README.md)

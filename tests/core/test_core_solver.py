@@ -40,8 +40,7 @@ def test_white_furnace():
     # first bounce leave ≈ 0.4 % rms per vertex and a 1.0–1.3 % worst vertex (16 seeds);
     # 128 + 256 bring the worst of 16 seeds to 0.84 %, which the 1 % bound can hold.
     rho, e = 0.6, 1.0
-    more = Tuning(element_light_samples=128, element_gather_rays=256,
-                  correction_light_samples=128, correction_gather_rays=256)
+    more = Tuning(element_light_samples=128, element_gather_rays=256)
     # (every point all its rays: the noise is that of the counts, not of a threshold)
     job, res = run(closed_box(cuts=2, rho=rho, emission=e), replace(COARSE, noise_threshold=0),
                    more)
