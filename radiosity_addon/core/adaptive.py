@@ -1,7 +1,7 @@
 """Adaptive sampling per output point: rays go where the estimate is still noisy (no bpy).
 
-A point is gathered in passes that take 1/16, 1/16, 1/8, 1/4 and 1/2 of its rays
-(``Tuning.adaptive_passes``), each pass a slice of the point's own stratified patterns
+A point is gathered in passes that take 1/16, 1/16 and 1/8 of its rays, then an eighth
+at a time (``Tuning.adaptive_passes``), each pass a slice of the point's own stratified patterns
 (see strata.py), so that the passes a point takes together are one stratified set, as
 clean as a bake without adaptive sampling. After the second pass and each one after it,
 the new pass and the ones before it are two estimates of the same light; their

@@ -31,8 +31,12 @@ class Tuning:
     # (fitted to measured peaks, bench/README.md)
     bytes_per_element: int = 1700
     working_bytes: int = 100_000_000
-    # adaptive sampling's passes, as slices of a point's rays (see adaptive.py)
-    adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+    # adaptive sampling's passes, as slices of a point's rays (see adaptive.py): eighths
+    # after the first quarter, so a point that is nearly clean stops soon after it is,
+    # not at the next doubling (finer still, the pair estimates' own noise stops points
+    # early: bench/README.md)
+    adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 3 / 8, 1 / 2, 5 / 8,
+                                          3 / 4, 7 / 8, 1.0)
     # neighbours pool their gathered indirect light within Ward's ε below this (reuse.py);
     # 0 = each point keeps its own
     reuse: float = 0.1

@@ -534,7 +534,7 @@ def test_points_of_one_call_share_a_pattern_with_few_others():
 
 def test_a_lamp_due_one_ray_takes_it_once_over_the_passes():
     """Adaptive sampling casts a point's shadow rays in passes, each a share of the
-    rays. A lamp due one ray at a point would get one in each of five passes (a slice
+    rays. A lamp due one ray at a point would get one in each of the passes (a slice
     holds at least one point of the lamp's pattern); it gets one with the pass's share
     as its odds instead, its light divided by them: one ray over all the passes, and
     the passes' weighted mean still the light."""
