@@ -82,7 +82,7 @@ class Shooter:
         self._power: float | None = 0.0  # unshot_power(), None when it must be summed again
         self._unshot_w = np.zeros((e, 2))  # luminance power ΔL·A of each side, kept current
         # the same summed per patch side (P, 2), kept current as shots zero and land it:
-        # summing the elements' again for each batch cost more than the batch at 1M
+        # summing the elements' again for every batch is work as long as the mesh
         self._patch_w = np.zeros((npatch, 2))
         self._pool: ThreadPoolExecutor | None = None  # workers that build, cast and sum parts
         rho_area = (reflectance * mesh.area[:, None]).sum(0) / max(mesh.area.sum(), 1e-30)
