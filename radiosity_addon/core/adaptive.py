@@ -1,10 +1,10 @@
 """Adaptive sampling per output point: rays go where the estimate is still noisy (no bpy).
 
 A point is gathered in passes that take 1/16, 1/16 and 1/8 of its rays, then an eighth
-at a time (``Tuning.adaptive_passes``), each pass a slice of the point's own stratified patterns
-(see strata.py), so that the passes a point takes together are one stratified set, as
-clean as a bake without adaptive sampling. After the second pass and each one after it,
-the new pass and the ones before it are two estimates of the same light; their
+at a time (``Tuning.adaptive_passes``), each pass a slice of the point's own stratified
+patterns (see strata.py), so that the passes a point takes together are one stratified
+set, as clean as a bake without adaptive sampling. After the second pass and each one
+after it, the new pass and the ones before it are two estimates of the same light; their
 difference gives the standard error of the combined one (an overestimate: the slices are
 stratified against each other). A point's shadow rays and its gather rays are two such
 estimates, and each stops on its own: in full sun the shadow rays agree at once while

@@ -119,7 +119,7 @@ def unshadowed(light, p: np.ndarray, n: np.ndarray, coarse: bool = False) -> np.
 
 def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator,
               share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Shadow rays for lights ``want`` (m, k) rays each: the count rounded up to a power
+    """Shadow rays for lights ``want`` rays each (any shape): the count rounded up to a power
     of two (at most ``samples``), and the scale of its light; below 1/ROULETTE of a ray,
     one with ROULETTE × ``want`` chance and the light divided by it; none for 0.
     ``share``: a pass of adaptive sampling casts this share of each count, and where
@@ -134,6 +134,13 @@ def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator,
     dim = chance < 1.0
     count[dim & (rng.random(want.shape) >= chance)] = 0
     return count, np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
+
+
+def _most_per_point(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    """(m,) the largest of ``values`` (r,) >= 0 by their point ``rows`` (r,), 0 where none."""
+    out = np.zeros(m)
+    np.maximum.at(out, rows, values)
+    return out
 
 
 def _per_point(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
@@ -207,8 +214,7 @@ class DirectLight:
         cell, which, rows, weight, skip = self._pairs(p, n)
         # (lists of (light, point) pairs, not (points, lights) tables: a point of a level
         # looks at a few of its many lamps, and tables cost every lamp at every point)
-        brightest = np.zeros(m)
-        np.maximum.at(brightest, rows, weight)
+        brightest = _most_per_point(rows, weight, m)
         want = samples * weight / np.maximum(brightest[rows], 1e-300)
         share = 1.0 if strata is None else strata.stop - strata.start
         count, scale = _rays_for(want, samples, rng, share)
@@ -256,9 +262,7 @@ class DirectLight:
         skip = np.zeros(m, np.int64)
         if alone:
             facing = grid.far_facing(cell, n)
-            limit = np.zeros(m)
-            np.maximum.at(limit, rows, weight)
-            limit *= FAR_SHARE
+            limit = FAR_SHARE * _most_per_point(rows, weight, m)
             full = np.flatnonzero(facing > limit)
             if len(full):
                 # (the far bound's facing share taken as the same for all its lamps)
@@ -286,8 +290,7 @@ class DirectLight:
         if not (bound > 0).any():
             return out
         want = samples * bound / np.maximum(np.maximum(brightest, bound), 1e-300)
-        count, scale = _rays_for(want[:, None], samples, rng, share)
-        count, scale = count[:, 0], scale[:, 0]
+        count, scale = _rays_for(want, samples, rng, share)
         count = np.where(count > 0, np.maximum(np.rint(count * share), 1), 0).astype(np.int64)
         ray_of = np.repeat(np.arange(m), count)  # each ray's point
         if not len(ray_of):

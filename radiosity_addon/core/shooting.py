@@ -48,6 +48,8 @@ class Shooter:
         self.two_sided = two_sided
         self.resolution = resolution
         self._levels = resolution_levels(resolution, min(MIN_RESOLUTION, resolution))
+        # a batch takes at most this many shots (each casts one cube of the least rays)
+        self._most_shots = -(-BATCH_RAYS // ray_count(int(self._levels.min()))) + 1
         self.rng = rng
         e = len(mesh)
         self.L = np.zeros((e, 2, 3))  # reflected + emitted-by-shooting radiance per side
@@ -215,9 +217,7 @@ class Shooter:
     def _plan(self) -> list[tuple[int, int, int]]:
         """(patch side key = 2·patch + side, hemi-cubes, resolution) of the next batch."""
         flat = self._patch_w.reshape(-1)
-        # a batch takes at most this many shots (each casts one cube of the least rays)
-        most = -(-BATCH_RAYS // ray_count(int(self._levels.min()))) + 1
-        order = _largest_first(flat, most)
+        order = _largest_first(flat, self._most_shots)
         if not len(order):
             return []
         power = flat[order]
