@@ -113,8 +113,10 @@ class RadiosityBakeSettings(bpy.types.PropertyGroup):
         name="Noise Threshold",
         description="Adaptive sampling: a point stops taking rays once the noise of its "
         "light is below this share of it, so Light Samples and Gather Rays become the "
-        "most a point takes and open, evenly lit surfaces take far fewer. Lower is "
-        "cleaner and slower; 0 = every point takes them all",
+        "most a point takes and open, evenly lit surfaces take far fewer. A point whose "
+        "bounce light is still noisy after a quarter of its rays is held to a "
+        "threshold that grows with its rays. Lower is cleaner and slower; 0 = every "
+        "point takes them all",
         default=_D.noise_threshold, min=0.0, max=1.0, soft_max=0.1, precision=4, step=0.1,
     )
     seed: IntProperty(

@@ -17,6 +17,13 @@ the threshold (``gather_allowance``), so where the shadow rays are clean the gat
 stops sooner for the same total error. A point that never stops takes exactly the
 rays of a bake without adaptive sampling, so the threshold only ever takes rays from
 where they were not needed.
+
+The gather's threshold holds for a point's first quarter of rays
+(``Tuning.threshold_holds``) and grows with the root of its rays after that
+(``grown``): there its rays grow with its standard deviation, not its variance, which
+for a given number of rays gives the least total squared error (Neyman's allocation).
+One threshold for all spends most of a level's rays on shaded, bounce-lit points that
+cannot reach it, each ray there buying less than one elsewhere.
 """
 
 from __future__ import annotations
@@ -92,3 +99,12 @@ def gather_allowance(light_err2: np.ndarray, threshold: float) -> np.ndarray:
     1 − LIGHT_ERROR_SHARE of it."""
     t2 = threshold * threshold
     return t2 - np.minimum(light_err2, LIGHT_ERROR_SHARE * t2)
+
+
+def grown(threshold: float | np.ndarray, share: np.ndarray, holds: float) -> np.ndarray:
+    """(n,) the threshold held to a part that took ``share`` (n,) of its rays: the
+    ``threshold`` until ``holds`` of them, × √(share / holds) after. Past that a part
+    stops at N rays once its error σ / √N is under threshold × √(N / N_h), that is at
+    N = σ √N_h / threshold: rays in proportion to σ, for the least total of σ² / N
+    over the points for the rays they take."""
+    return threshold * np.sqrt(np.maximum(share / holds, 1.0))

@@ -18,6 +18,7 @@ from .adaptive import (
     LIGHT_ERROR_SHARE,
     MIN_PART,
     gather_allowance,
+    grown,
     is_adaptive,
     judged,
     pair_variance,
@@ -136,7 +137,7 @@ def final_gather(
     edges = sample_edges(prep.corner_sample, prep.valid)
     direct_l, indirect, hmean, sky, share = yield from _gather_at(
         gather, smp, st, chunks, lambda f: progress(0.7 + (split - 0.7) * f), edges,
-        tuning.adaptive_passes, tuning.reuse)
+        tuning.adaptive_passes, tuning.reuse, tuning.threshold_holds)
     if st.smoothing_passes > 0:
         indirect = smooth_indirect(
             indirect,
@@ -185,7 +186,7 @@ def final_gather(
         ed, ei, _, _, _ = yield from _gather_at(
             gather, esmp, st, chunks, lambda f: progress(split + (1.0 - split) * f),
             _subset_edges(mesh.tris, at, len(mesh.vertices)), tuning.adaptive_passes,
-            tuning.reuse)
+            tuning.reuse, tuning.threshold_holds)
         stats["element_gather_rays"] = rays_cast() - rays1
         stats["element_gather_points"] = len(at)
         ev_rad[at] = esmp.emission + esmp.reflectance * (ed + ei)
@@ -214,12 +215,14 @@ def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
 
 
 def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done,
-               edges: np.ndarray | None, bounds: tuple[float, ...], reuse: float):
+               edges: np.ndarray | None, bounds: tuple[float, ...], reuse: float,
+               holds: float = 1.0):
     """(direct, indirect, harmonic mean hit distance, sky part of indirect, each point's
     share of its shadow and gather rays taken (n, 2)) at samples, in chunks, pass by
     pass where adaptive sampling is on (see adaptive.py); ``edges`` join neighbouring
     samples, which pool what their gather rays bring where it is smooth (``reuse``, see
-    reuse.py)."""
+    reuse.py); the gather's threshold holds until a point took ``holds`` of its rays,
+    then grows with them (``grown``)."""
     n = len(smp)
     full = (st.gather_rays, st.light_samples)
     if not is_adaptive(*full, st.noise_threshold):
@@ -296,7 +299,7 @@ def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chun
                 bounced = still_noisy(
                     relative(var_seen + near.pooled_variance(var_got, share_got), light,
                              level),
-                    bounced, edges, np.sqrt(spare))
+                    bounced, edges, grown(np.sqrt(spare), share_got, holds))
     hmean = share_got / np.maximum(inv_d, 1e-12)
     near = Neighbours.within(smp.position, smp.normal, hmean, edges, reuse)
     direct = lit_sum / share_lit[:, None] + seen_sum / share_got[:, None]

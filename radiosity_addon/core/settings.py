@@ -36,8 +36,9 @@ class BakeSettings:
     gather_rays: int = 1024
     # adaptive sampling: a point stops taking rays once the standard error of its light,
     # relative to √(its light × the scene's mean), is below this (Light Samples and
-    # Gather Rays are then the most it takes); 0 = every point takes them all. 0.005,
-    # not 0.01: the Cornell box keeps its error (figures in bench/README.md)
+    # Gather Rays are then the most it takes; past a quarter of its gather rays the
+    # gather's threshold grows with them, adaptive.grown); 0 = every point takes them
+    # all. 0.005, not 0.01: the Cornell box keeps its error (figures in bench/README.md)
     noise_threshold: float = 0.005
     smoothing_passes: int = 0  # pool gathered indirect light with mesh neighbours (0 = off)
     smoothing_radius: float = 0.1  # × the distance to what a vertex sees

@@ -37,6 +37,10 @@ class Tuning:
     # early: bench/README.md)
     adaptive_passes: tuple[float, ...] = (0.0, 1 / 16, 1 / 8, 1 / 4, 3 / 8, 1 / 2, 5 / 8,
                                           3 / 4, 7 / 8, 1.0)
+    # the gather's noise threshold holds until a point took this share of its rays,
+    # then grows with the root of its rays (adaptive.grown: rays in proportion to a
+    # point's standard deviation); 1 = one threshold throughout
+    threshold_holds: float = 1 / 4
     # neighbours pool their gathered indirect light within Ward's ε below this (reuse.py);
     # 0 = each point keeps its own
     reuse: float = 0.1

@@ -9,6 +9,7 @@ from scenes import grid_quad
 from radiosity_addon.core.adaptive import (
     LIGHT_ERROR_SHARE,
     gather_allowance,
+    grown,
     pair_variance,
     relative,
     still_noisy,
@@ -206,3 +207,51 @@ def test_the_gather_takes_what_the_shadow_rays_leave_of_the_threshold():
     assert spare[-1] == pytest.approx(t * t - share) == spare[-2]
     # between, the two parts together are held to the threshold
     assert light[1] + spare[1] == pytest.approx(t * t)
+
+
+def _simulated_rays(sigma: np.ndarray, threshold: float, growth: bool, seed: int):
+    """Each point's share of its rays when a noisy estimate (standard deviation
+    ``sigma`` (n,) per ray, light 1) is gathered in Tuning's passes and stopped as the
+    final gather does: its own pair estimate of the error, held to ``threshold`` or to
+    the grown one."""
+    rng = np.random.default_rng(seed)
+    bounds = Tuning().adaptive_passes
+    n, rays = len(sigma), 1024
+    # each point judged by its neighbours, as on a mesh: the next and previous 8 (of
+    # the same σ, but at the ends of a run)
+    i = np.arange(n)
+    edges = np.concatenate([np.column_stack([i[:-k], i[k:]]) for k in range(1, 9)])
+    total, share, var = np.zeros(n), np.zeros(n), np.zeros(n)
+    active = np.ones(n, bool)
+    for i in range(len(bounds) - 1):
+        w = bounds[i + 1] - bounds[i]
+        new = 1.0 + rng.normal(size=n) * sigma / np.sqrt(w * rays)
+        at = active
+        if i > 0:
+            var[at] = pair_variance(total[at] / share[at], new[at], share[at], w)
+        total[at] += w * new[at]
+        share[at] += w
+        if 0 < i < len(bounds) - 2:
+            allowed = grown(threshold, share, Tuning().threshold_holds if growth else 1.0)
+            active = still_noisy(var, active, edges, allowed)
+    return share
+
+
+def test_a_grown_threshold_gives_rays_by_the_standard_deviation_for_less_error():
+    sigma = np.repeat([0.5, 1.0, 2.0], 4000)
+    levels = (0.5, 1.0, 2.0)
+    grow = _simulated_rays(sigma, 0.042, True, 1)
+    mean = np.array([grow[sigma == s].mean() for s in levels])
+    # rays in proportion to σ (Neyman; up to the passes' eighths), not to σ²
+    assert np.all((mean[1:] / mean[:-1] > 1.5) & (mean[1:] / mean[:-1] < 2.3)), mean
+    # one threshold for all, set to spend as many rays: rays by σ², and a larger total
+    # squared error σ²/N (where the threshold grows, each ray goes where it buys most)
+    lo, hi = 0.003, 0.3
+    for _ in range(25):
+        mid = np.sqrt(lo * hi)
+        fixed = _simulated_rays(sigma, mid, False, 1)
+        lo, hi = (mid, hi) if fixed.sum() > grow.sum() else (lo, mid)
+    assert fixed.sum() == pytest.approx(grow.sum(), rel=0.03)
+    same = np.array([fixed[sigma == s].mean() for s in levels])
+    assert same[1] / same[0] > 2.5, same
+    assert np.sum(sigma**2 / grow) < 0.97 * np.sum(sigma**2 / fixed), (mean, same)
