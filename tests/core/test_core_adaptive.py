@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scenes import grid_quad
+from scenes import cornell_box, grid_quad
 
 from radiosity_addon.core.adaptive import (
     LIGHT_ERROR_SHARE,
@@ -255,3 +255,21 @@ def test_a_grown_threshold_gives_rays_by_the_standard_deviation_for_less_error()
     same = np.array([fixed[sigma == s].mean() for s in levels])
     assert same[1] / same[0] > 2.5, same
     assert np.sum(sigma**2 / grow) < 0.97 * np.sum(sigma**2 / fixed), (mean, same)
+
+
+def test_points_that_cannot_reach_the_threshold_stop_short_of_all_their_rays():
+    sc = cornell_box(cuts=6)
+    st = BakeSettings(refinement_passes=0, hemicube_resolution=32, gather_rays=512,
+                      light_samples=256, noise_threshold=0.006)
+    one = bake(sc, replace(st, seed=1), tuning=Tuning(threshold_holds=1.0))
+    grow = bake(sc, replace(st, seed=1))
+    full = [(r.corner_passes["rays"][..., 1] == 1).mean() for r in (one, grow)]
+    # one threshold: the bounce light in the box cannot reach it and most points take
+    # every gather ray; grown past a quarter, those points stop at a fraction of them
+    assert full[0] > 0.6
+    assert full[1] < 0.6 * full[0]
+    assert grow.stats["gather_rays"] < 0.95 * one.stats["gather_rays"]
+    # and stay unbiased: the box's mean light is that of a bake with every ray
+    every = bake(sc, replace(st, noise_threshold=0, seed=2))
+    assert grow.corner_radiance.mean() == pytest.approx(every.corner_radiance.mean(),
+                                                        rel=0.005)
