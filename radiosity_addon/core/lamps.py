@@ -88,12 +88,14 @@ class LampTable:
         count = max(1, samples // 4)
         t, s = orthonormal_frames(normalize(vec[:, 0].astype(float)))
         uv, pick = patterns(count)
-        u = np.take(uv, pick, axis=0)  # (r, k, 2)
-        rad = radius[:, None] * np.sqrt(u[..., 0])
-        ang = 2 * np.pi * u[..., 1]
-        dx, dy = (rad * np.cos(ang)).astype(f32), (rad * np.sin(ang)).astype(f32)
+        # Map the few patterns to the unit disk, not every row's copy of them: the same
+        # points, scaled by each light's radius
+        r = np.sqrt(uv[..., 0])
+        ang = 2 * np.pi * uv[..., 1]
+        disk = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1).astype(f32)
+        d = np.take(disk, pick, axis=0) * radius.astype(f32)[:, None, None]  # (r, k, 2)
         t, s = t.astype(f32)[:, None], s.astype(f32)[:, None]
-        return vec + (dx[..., None] * t + dy[..., None] * s)
+        return vec + (d[..., 0:1] * t + d[..., 1:2] * s)
 
 
 @dataclass(frozen=True)
@@ -136,11 +138,13 @@ class AreaTable:
         """(r, k, 3) points on lights ``which`` (r,) at ``uv`` (r, k, 2) in [0,1)²,
         uniform in area."""
         su, sv = self.size[which, 0][:, None], self.size[which, 1][:, None]
-        disk = self.disk[which][:, None]
-        rad = np.sqrt(uv[..., 0]) * 0.5
-        ang = 2 * np.pi * uv[..., 1]
-        x = np.where(disk, rad * np.cos(ang), uv[..., 0] - 0.5) * su
-        y = np.where(disk, rad * np.sin(ang), uv[..., 1] - 0.5) * sv
+        x, y = uv[..., 0] - 0.5, uv[..., 1] - 0.5
+        disk = np.flatnonzero(self.disk[which])
+        if len(disk):  # (rectangles, the most, need no trigonometry)
+            rad = np.sqrt(uv[disk, :, 0]) * 0.5
+            ang = 2 * np.pi * uv[disk, :, 1]
+            x[disk], y[disk] = rad * np.cos(ang), rad * np.sin(ang)
+        x, y = x * su, y * sv
         return (self.center[which][:, None] + x[..., None] * self.axis_u[which][:, None]
                 + y[..., None] * self.axis_v[which][:, None])
 
