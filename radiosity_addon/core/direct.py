@@ -17,7 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import luminance, normalize, orthonormal_frames, uniform_barycentric
+from .geometry import (
+    luminance,
+    normalize,
+    orthonormal_frames,
+    uniform_barycentric,
+    uniform_disk,
+)
 from .lamps import AreaTable, LampTable, row_patterns
 from .light_grid import FAR_SHARE, LightGrid
 from .raycast import RayEngine
@@ -136,6 +142,11 @@ def _rays_for(want: np.ndarray, samples: int, rng: np.random.Generator,
     return count, np.where(dim, 1.0 / np.maximum(chance, 1e-300), 1.0)
 
 
+def _every_pair(lights: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(light, point) of every pair of ``lights`` lights and ``m`` points, light-major."""
+    return np.repeat(np.arange(lights), m), np.tile(np.arange(m), lights)
+
+
 def _most_per_point(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
     """(m,) the largest of ``values`` (r,) >= 0 by their point ``rows`` (r,), 0 where none."""
     out = np.zeros(m)
@@ -252,7 +263,7 @@ class DirectLight:
         pair, their light, None)."""
         m, lights = len(p), len(self.lights)
         if self.grid is None:
-            which, rows = np.repeat(np.arange(lights), m), np.tile(np.arange(m), lights)
+            which, rows = _every_pair(lights, m)
             return None, which, rows, self._pairs_unshadowed(which, rows, p, n, coarse), None
         grid = self.grid
         cell = grid.cell_of(p)
@@ -315,15 +326,11 @@ class DirectLight:
                                   strata.subset(at) if strata is not None else None)
         return out
 
-    def _unshadowed(self, p, n, coarse: bool = False, near=None) -> np.ndarray:
-        """(m, lights) what each light source would give points ``p`` unshadowed; with
-        ``near`` (lights, m), 0 where it is False (not looked at)."""
-        m = len(p)
-        out = np.zeros((m, len(self.lights)))
-        which, rows = np.nonzero(np.ones((len(self.lights), m), bool) if near is None
-                                 else near)
-        out[rows, which] = self._pairs_unshadowed(which, rows, p, n, coarse)
-        return out
+    def _unshadowed(self, p, n, coarse: bool = False) -> np.ndarray:
+        """(m, lights) what each light source would give points ``p`` unshadowed."""
+        m, lights = len(p), len(self.lights)
+        which, rows = _every_pair(lights, m)
+        return self._pairs_unshadowed(which, rows, p, n, coarse).reshape(lights, m).T
 
     def _pairs_unshadowed(self, which, rows, p, n, coarse: bool = False) -> np.ndarray:
         """(r,) what light ``which`` (r,) would give point ``rows`` (r,) unshadowed."""
@@ -535,9 +542,8 @@ class DirectLight:
             # and building them per ray cost more than the shadow rays themselves
             uv, pick = _patterns(count, m, rng, strata, salt)
             t, s = orthonormal_frames(d0[None])
-            rad = np.tan(light.angle / 2) * np.sqrt(uv[..., 0:1])  # uniform on the disk
-            ang = 2 * np.pi * uv[..., 1:2]
-            pat = normalize(d0 + t * (rad * np.cos(ang)) + s * (rad * np.sin(ang)))
+            disk = np.tan(light.angle / 2) * uniform_disk(uv)  # the cone's disk at 1
+            pat = normalize(d0 + t * disk[..., 0:1] + s * disk[..., 1:2])
             w = np.take(pat.astype(f32), pick, axis=0)  # (m, count, 3)
         cos_r, cos_g = _cosines(w, n, ng)
         ok = (cos_r > 0) & (cos_g > 0)

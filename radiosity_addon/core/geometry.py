@@ -42,6 +42,14 @@ def uniform_barycentric(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([1.0 - su, su * (1.0 - v), su * v], axis=-1)
 
 
+def uniform_disk(uv: np.ndarray) -> np.ndarray:
+    """(…, 2) uniform points on the unit disk from uniform ``uv`` (…, 2) in [0,1)²
+    (polar: radius √u, angle 2πv)."""
+    r = np.sqrt(uv[..., 0])
+    ang = 2 * np.pi * uv[..., 1]
+    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
+
+
 def sample_triangles(corners: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Uniform points on triangles from uniform (u, v) in [0,1)²."""
     b = uniform_barycentric(u, v)

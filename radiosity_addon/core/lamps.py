@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import luminance, normalize, orthonormal_frames
+from .geometry import luminance, normalize, orthonormal_frames, uniform_disk
 from .sampling import pattern_count
 from .scene import AreaLight, PointLight, SpotLight
 from .strata import Strata
@@ -90,9 +90,7 @@ class LampTable:
         uv, pick = patterns(count)
         # Map the few patterns to the unit disk, not every row's copy of them: the same
         # points, scaled by each light's radius
-        r = np.sqrt(uv[..., 0])
-        ang = 2 * np.pi * uv[..., 1]
-        disk = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1).astype(f32)
+        disk = uniform_disk(uv).astype(f32)
         d = np.take(disk, pick, axis=0) * radius.astype(f32)[:, None, None]  # (r, k, 2)
         t, s = t.astype(f32)[:, None], s.astype(f32)[:, None]
         return vec + (d[..., 0:1] * t + d[..., 1:2] * s)
@@ -141,9 +139,8 @@ class AreaTable:
         x, y = uv[..., 0] - 0.5, uv[..., 1] - 0.5
         disk = np.flatnonzero(self.disk[which])
         if len(disk):  # (rectangles, the most, need no trigonometry)
-            rad = np.sqrt(uv[disk, :, 0]) * 0.5
-            ang = 2 * np.pi * uv[disk, :, 1]
-            x[disk], y[disk] = rad * np.cos(ang), rad * np.sin(ang)
+            xy = 0.5 * uniform_disk(uv[disk])
+            x[disk], y[disk] = xy[..., 0], xy[..., 1]
         x, y = x * su, y * sv
         return (self.center[which][:, None] + x[..., None] * self.axis_u[which][:, None]
                 + y[..., None] * self.axis_v[which][:, None])
