@@ -74,7 +74,6 @@ def test_energy_is_conserved_in_a_closed_box():
     assert incident == pytest.approx(emitted, rel=0.02)
 
 
-
 def test_a_mesh_larger_than_a_batch_conserves_energy_and_keeps_its_patch_power():
     """Over 2 × BATCH_RAYS element sides a part sums only the sides it hits and the
     patches' unshot power is kept as shots zero and land it (not summed again per
@@ -108,6 +107,7 @@ def test_a_mesh_larger_than_a_batch_conserves_energy_and_keeps_its_patch_power()
     assert emit.max() > 0
     assert absorbed + unshot == pytest.approx(incident, rel=0.005)
     job.close()
+
 
 def small_room():
     """Open-fronted box, red and green sides, a ceiling emitter: small enough to gather."""
