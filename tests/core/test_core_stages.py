@@ -219,3 +219,42 @@ def test_a_big_level_is_not_refused_for_its_triangles():
     assert prep.element_budget == 2 * len(sc.triangles)
     with pytest.raises(BakeInputError, match=r"has [\d,]+ triangles.*budget of 100,000"):
         prepare(sc, BakeSettings(element_budget=100_000))
+
+
+def test_a_close_look_at_a_shadow_edge_across_a_coarse_element_is_exact():
+    # A small plate faces down 0.1 m over a floor of 2 m elements, right above the edge
+    # of a black roof's shadow (a sun straight above): the floor element it looks at is
+    # lit at one corner and dark at the others, so its interpolated light is a ramp where
+    # the plate sees a step. Its close gather hits take their direct light exactly
+    # (gather.SHORT_HIT): within 3 % of a path tracer at each corner. Measured: 0.5 %;
+    # interpolating those hits instead gives -73 %.
+    from pathtrace import outgoing_radiance
+
+    from radiosity_addon.core.job import bake
+    from radiosity_addon.core.scene import SceneInput, SunLight
+
+    def quad(x0, x1, y0, y1, z, up=True):
+        v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], float)
+        t = np.array([[0, 1, 2], [0, 2, 3]])
+        return v, (t if up else t[:, ::-1])
+
+    edge, size = 0.3, 0.02
+    parts = [quad(edge - size, edge + size, -size, size, 0.1, up=False),  # the plate
+             quad(-2, 2, -2, 2, 0.0), quad(-2.5, edge, -2.5, 2.5, 1.5, up=False)]
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts])
+    tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets, strict=False)])
+    flags = np.full(len(tris), SceneInput.OCCLUDER | SceneInput.REFLECTS
+                    | SceneInput.TWO_SIDED, np.uint8)
+    flags[:2] = SceneInput.OCCLUDER | SceneInput.REFLECTS  # the plate: its lower face
+    sc = SceneInput(np.concatenate([v for v, _ in parts]), tris,
+                    np.repeat([0, 0, 1], 2), np.array([[RHO] * 3, [0.0] * 3]),
+                    np.zeros((2, 3)), tri_flags=flags, sky=np.zeros(3))
+    sc.lights = [SunLight(direction=np.array([0.0, 0.0, 1.0]), irradiance=np.full(3, 3.0))]
+    res = bake(sc, BakeSettings(max_element_size=2.0, refinement_passes=0, light_samples=64,
+                                seed=1))
+    corners = sc.triangles[:2].reshape(-1)
+    ours = np.array([res.corner_radiance[:2].reshape(-1, 3)[corners == i, 0].mean()
+                     for i in range(4)])
+    ref = outgoing_radiance(sc, sc.vertices[:4], np.tile([0.0, 0.0, -1.0], (4, 1)),
+                            paths=20_000, seed=2)[:, 0]
+    assert np.all(np.abs(ours / ref - 1.0) < 0.03)
