@@ -30,7 +30,10 @@ from .raycast import RayEngine
 from .sampling import cosine_directions
 from .strata import Strata
 
-SHORT_HIT = 2.0  # gather hits nearer than this × the hit element's size get exact direct
+# gather hits nearer than this × the hit element's size get exact direct light (where a
+# shadow edge crosses it); twice that bought no less error for more shadow rays
+# (bench/README.md)
+SHORT_HIT = 1.0
 SHORT_HIT_SAMPLES = 2
 CONTACT_GATHER = 2  # rays of the one-bounce gather at hits on contact elements
 SHARP_JUMP = 0.3  # relative spread of an element's vertex direct light that marks an edge
