@@ -242,7 +242,7 @@ def test_a_close_look_at_a_shadow_edge_across_a_coarse_element_is_exact():
     parts = [quad(edge - size, edge + size, -size, size, 0.1, up=False),  # the plate
              quad(-2, 2, -2, 2, 0.0), quad(-2.5, edge, -2.5, 2.5, 1.5, up=False)]
     offsets = np.cumsum([0] + [len(v) for v, _ in parts])
-    tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets, strict=False)])
+    tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets[:-1], strict=True)])
     flags = np.full(len(tris), SceneInput.OCCLUDER | SceneInput.REFLECTS
                     | SceneInput.TWO_SIDED, np.uint8)
     flags[:2] = SceneInput.OCCLUDER | SceneInput.REFLECTS  # the plate: its lower face
