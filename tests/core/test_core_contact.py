@@ -116,7 +116,7 @@ def errors(tuning=None):
 
 def test_contact_rows_match_a_path_tracer():
     mean, rms = errors()
-    # measured: -0.2 % mean, 0.5 % rms (path tracer noise ≈ 0.5 % per vertex)
+    # measured: -0.5 % mean, 1.2 % rms (path tracer noise ≈ 0.5 % per vertex)
     assert abs(mean) < 0.03
     assert rms < 0.04
 
@@ -124,7 +124,7 @@ def test_contact_rows_match_a_path_tracer():
 def test_without_the_contact_handling_the_rows_are_too_dark():
     # the guard: hidden vertices left at 0 and no evaluation at contact hits
     mean, rms = errors(Tuning(contact_handling=False))
-    # measured: -10 % mean, 12 % rms (with the handling: -0.2 %, 0.5 %); the bound sits
+    # measured: -14 % mean, 14 % rms (with the handling: -0.5 %, 1.2 %); the bound sits
     # well clear of seed noise, which moves the mean by about ±0.5 %
     assert mean < -0.05
     assert rms > 0.08
