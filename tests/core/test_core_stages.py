@@ -233,22 +233,17 @@ def test_a_close_look_at_a_shadow_edge_across_a_coarse_element_is_exact():
     from radiosity_addon.core.job import bake
     from radiosity_addon.core.scene import SceneInput, SunLight
 
-    def quad(x0, x1, y0, y1, z, up=True):
-        v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], float)
-        t = np.array([[0, 1, 2], [0, 2, 3]])
-        return v, (t if up else t[:, ::-1])
+    def down(x0, x1, y0, y1, z):  # a horizontal quad facing -z (its reverse faces +z)
+        return [(x0, y0, z), (x0, y1, z), (x1, y1, z), (x1, y0, z)]
 
     edge, size = 0.3, 0.02
-    parts = [quad(edge - size, edge + size, -size, size, 0.1, up=False),  # the plate
-             quad(-2, 2, -2, 2, 0.0), quad(-2.5, edge, -2.5, 2.5, 1.5, up=False)]
-    offsets = np.cumsum([0] + [len(v) for v, _ in parts])
-    tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets[:-1], strict=True)])
-    flags = np.full(len(tris), SceneInput.OCCLUDER | SceneInput.REFLECTS
-                    | SceneInput.TWO_SIDED, np.uint8)
-    flags[:2] = SceneInput.OCCLUDER | SceneInput.REFLECTS  # the plate: its lower face
-    sc = SceneInput(np.concatenate([v for v, _ in parts]), tris,
-                    np.repeat([0, 0, 1], 2), np.array([[RHO] * 3, [0.0] * 3]),
-                    np.zeros((2, 3)), tri_flags=flags, sky=np.zeros(3))
+    sc = assemble([(down(edge - size, edge + size, -size, size, 0.1), "white", 1),  # plate
+                   (down(-2, 2, -2, 2, 0.0)[::-1], "white", 1),  # the floor, facing up
+                   (down(-2.5, edge, -2.5, 2.5, 1.5), "black", 1)],  # the roof
+                  {"white": ((RHO,) * 3, (0, 0, 0)), "black": ((0, 0, 0), (0, 0, 0))})
+    sc.tri_flags = np.full(len(sc.triangles), SceneInput.OCCLUDER | SceneInput.REFLECTS
+                           | SceneInput.TWO_SIDED, np.uint8)
+    sc.tri_flags[:2] = SceneInput.OCCLUDER | SceneInput.REFLECTS  # the plate: its lower face
     sc.lights = [SunLight(direction=np.array([0.0, 0.0, 1.0]), irradiance=np.full(3, 3.0))]
     res = bake(sc, BakeSettings(max_element_size=2.0, refinement_passes=0, light_samples=64,
                                 seed=1))
