@@ -223,15 +223,15 @@ def _simulated_rays(sigma: np.ndarray, threshold: float, growth: bool, seed: int
     edges = np.concatenate([np.column_stack([i[:-k], i[k:]]) for k in range(1, 9)])
     total, share, var = np.zeros(n), np.zeros(n), np.zeros(n)
     active = np.ones(n, bool)
-    for i in range(len(bounds) - 1):
-        w = bounds[i + 1] - bounds[i]
+    for k in range(len(bounds) - 1):
+        w = bounds[k + 1] - bounds[k]
         new = 1.0 + rng.normal(size=n) * sigma / np.sqrt(w * rays)
         at = active
-        if i > 0:
+        if k > 0:
             var[at] = pair_variance(total[at] / share[at], new[at], share[at], w)
         total[at] += w * new[at]
         share[at] += w
-        if 0 < i < len(bounds) - 2:
+        if 0 < k < len(bounds) - 2:
             allowed = grown(threshold, share, Tuning().threshold_holds if growth else 1.0)
             active = still_noisy(var, active, edges, allowed)
     return share
