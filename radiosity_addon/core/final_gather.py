@@ -216,7 +216,7 @@ def _subset_edges(tris: np.ndarray, at: np.ndarray, n: int) -> np.ndarray:
 
 def _gather_at(gather: FinalGather, smp: Samples, st: BakeSettings, chunks: Chunks, done,
                edges: np.ndarray | None, bounds: tuple[float, ...], reuse: float,
-               holds: float = 1.0):
+               holds: float):
     """(direct, indirect, harmonic mean hit distance, sky part of indirect, each point's
     share of its shadow and gather rays taken (n, 2)) at samples, in chunks, pass by
     pass where adaptive sampling is on (see adaptive.py); ``edges`` join neighbouring
