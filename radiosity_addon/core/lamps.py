@@ -5,6 +5,7 @@ lamp, whose fixed cost was most of the time of the direct light with many lamps.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -65,14 +66,18 @@ class LampTable:
         radius = self.radius[which]
         # a sphere light is seen past the horizon by its radius
         cos = np.einsum("ij,ij->i", w, n) + radius / np.maximum(r, np.maximum(radius, 1e-30))
-        e = luminance(self.intensity[which]) * np.maximum(cos, 0) / np.maximum(
-            r2, radius**2 + 1e-30)
+        e = self._brightness[which] * np.maximum(cos, 0) / np.maximum(r2, radius**2 + 1e-30)
         spot = np.flatnonzero(self.spot[which])
         if len(spot):
             ws = which[spot]
             e[spot] *= cone(-np.einsum("ij,ij->i", w[spot], self.direction[ws]),
                             self.cos_half[ws], self.smooth[ws])
         return e
+
+    @cached_property
+    def _brightness(self) -> np.ndarray:
+        """(L,) luminance of each light's intensity."""
+        return luminance(self.intensity)
 
     def offsets(self, which: np.ndarray, p: np.ndarray, samples: int,
                 patterns) -> np.ndarray:
@@ -145,26 +150,28 @@ class AreaTable:
         return (self.center[which][:, None] + x[..., None] * self.axis_u[which][:, None]
                 + y[..., None] * self.axis_v[which][:, None])
 
+    @cached_property
+    def _probes(self) -> np.ndarray:
+        """(L, 5, 3) where ``unshadowed`` looks at each light from: its centre, then its
+        corners."""
+        half_u = 0.5 * self.size[:, 0:1] * self.axis_u
+        half_v = 0.5 * self.size[:, 1:2] * self.axis_v
+        return np.stack([self.center] + [self.center + su * half_u + sv * half_v
+                                         for su in (-1, 1) for sv in (-1, 1)], axis=1)
+
     def unshadowed(self, which: np.ndarray, p: np.ndarray, n: np.ndarray,
                    coarse: bool = False) -> np.ndarray:
         """(r,) luminance of the irradiance lights ``which`` would give points ``p``
         unshadowed, from the centre and the corners (a light close by is not a point);
         ``coarse``: from the centre only (enough to pick one light by)."""
-        c, nl = self.center[which], self.normal[which]
-        half_u = 0.5 * self.size[which, 0][:, None] * self.axis_u[which]
-        half_v = 0.5 * self.size[which, 1][:, None] * self.axis_v[which]
-        ys = [c] + ([] if coarse else [c + su * half_u + sv * half_v
-                                       for su in (-1, 1) for sv in (-1, 1)])
+        d = self._probes[which, : 1 if coarse else 5] - p[:, None]  # (r, k, 3)
         area = self.size[which, 0] * self.size[which, 1]
-        total = np.zeros(len(p))
-        for y in ys:
-            d = y - p
-            r2 = np.einsum("ij,ij->i", d, d)
-            r = np.maximum(np.sqrt(r2), 1e-30)
-            cos_r = np.maximum(np.einsum("ij,ij->i", d, n) / r, 0)
-            cos_l = np.maximum(-np.einsum("ij,ij->i", d, nl) / r, 0)
-            total += cos_r * cos_l / np.maximum(r2, area)
-        return luminance(self.radiance[which]) * area * total / len(ys)
+        r2 = np.einsum("ikj,ikj->ik", d, d)
+        r = np.maximum(np.sqrt(r2), 1e-30)
+        cos_r = np.maximum(np.einsum("ikj,ij->ik", d, n) / r, 0)
+        cos_l = np.maximum(-np.einsum("ikj,ij->ik", d, self.normal[which]) / r, 0)
+        total = (cos_r * cos_l / np.maximum(r2, area[:, None])).sum(axis=1)
+        return luminance(self.radiance[which]) * area * total / d.shape[1]
 
 
 def cone(cos_t: np.ndarray, cos_half: np.ndarray, smooth: np.ndarray) -> np.ndarray:
