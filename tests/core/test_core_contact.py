@@ -6,6 +6,8 @@ their vertices under the box are hidden (the usual way scenes are built). The bo
 bottom vertex rows look straight at the floor beside the box; their radiance is checked
 against a brute-force path tracer (tests/pathtrace.py), which knows nothing of elements."""
 
+from dataclasses import replace
+
 import numpy as np
 from pathtrace import outgoing_radiance
 
@@ -138,7 +140,6 @@ def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():
 
     sc, n_box = scene(floor_grid())
     sc.lights = [SunLight(direction=np.array([1.0, 0.4, 0.8]), irradiance=np.array([3.0] * 3))]
-    res = bake(sc, SETTINGS)
     v = sc.vertices
     floor_v = np.arange(n_box, len(v))
     gap = np.maximum(np.maximum(LO - v[floor_v, :2], v[floor_v, :2] - HI), 0).max(axis=1)
@@ -149,15 +150,19 @@ def test_floor_beside_the_box_under_sun_and_sky_matches_a_path_tracer():
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
     pts[len(near) :, 2] += Tuning().sample_nudge * diag
     ref = outgoing_radiance(sc, pts, nrms, paths=20_000, seed=2)[:, 0]
-    ours = radiance_at(sc, res, np.concatenate([near, idx]))[:, 0]
+    # the mean of four seeds: one seed's rows spread 0.4-1.4 % rms, as wide as the error
+    # this looks for
+    at = np.concatenate([near, idx])
+    ours = np.mean([radiance_at(sc, bake(sc, replace(SETTINGS, seed=s)), at)[:, 0]
+                    for s in range(4)], axis=0)
     rel = ours / ref - 1.0
     k = len(near)
-    # measured: floor -0.04 % mean / 0.2 % rms, bottom rows -0.3 % / 0.5 % (path tracer
-    # noise ≈ 0.3 %); with the sky left out of the short-hit path the rows were
-    # -0.9 % / 1.6 %
+    # measured: floor +0.15 % mean / 0.39 % rms, bottom rows -0.13 % / 0.31 % (seeds 4-7:
+    # +0.26 / 0.48, -0.44 / 0.71; path tracer noise ≈ 0.3 %); with the sky left out of
+    # the short-hit path the rows are -0.73 % / 1.01 % (seeds 4-7: -1.02 / 1.48)
     for part in (rel[:k], rel[k:]):
-        assert abs(part.mean()) < 0.01
-        assert np.sqrt(np.mean(part**2)) < 0.01
+        assert abs(part.mean()) < 0.006
+        assert np.sqrt(np.mean(part**2)) < 0.009
 
 
 def test_output_points_stay_at_their_corners_in_a_big_scene():
