@@ -171,7 +171,12 @@ class AreaTable:
         cos_r = np.maximum(np.einsum("ikj,ij->ik", d, n) / r, 0)
         cos_l = np.maximum(-np.einsum("ikj,ij->ik", d, self.normal[which]) / r, 0)
         total = (cos_r * cos_l / np.maximum(r2, area[:, None])).sum(axis=1)
-        return luminance(self.radiance[which]) * area * total / d.shape[1]
+        return self._brightness[which] * area * total / d.shape[1]
+
+    @cached_property
+    def _brightness(self) -> np.ndarray:
+        """(L,) luminance of each light's radiance."""
+        return luminance(self.radiance)
 
 
 def cone(cos_t: np.ndarray, cos_half: np.ndarray, smooth: np.ndarray) -> np.ndarray:
